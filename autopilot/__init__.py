@@ -1,0 +1,1 @@
+"""The vehicle autopilot: guidance -> (avoidance) -> control -> allocation, with modes and arming."""

@@ -1,0 +1,84 @@
+"""The autopilot's configuration file (TOML), one dataclass per section; see ``deploy/vehicle.toml``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from autopilot.control import ControlParams
+from autopilot.guidance import GuidanceParams
+from autopilot.vehicle import CoreParams, FailsafeParams
+from drivers.config import CanSpec, from_mapping, load_toml, parse_host_port
+from estimation.navigation import NavigationParams
+
+
+@dataclass(frozen=True)
+class VehicleIds:
+    system_id: int = 1
+    component_id: int = 1
+    node_id: int = 10  # our DroneCAN node id
+
+    def validate(self) -> None:
+        if not 1 <= self.system_id <= 255 or not 1 <= self.component_id <= 255:
+            raise ValueError("MAVLink ids must be 1..255")
+        if not 1 <= self.node_id <= 125:
+            raise ValueError("DroneCAN node id must be 1..125")
+
+
+@dataclass(frozen=True)
+class CanSection:
+    bus: str = "socketcan:vcan0"
+    ahrs_node_id: int = 30
+    ahrs_timeout_s: float = 0.5  # wall time without an AHRS frame before thrust is cut
+
+    def validate(self) -> None:
+        CanSpec.parse(self.bus)
+
+
+@dataclass(frozen=True)
+class DvlSection:
+    address: str = "127.0.0.1:16171"
+
+    def validate(self) -> None:
+        parse_host_port(self.address, "dvl.address")
+
+
+@dataclass(frozen=True)
+class MavlinkSection:
+    endpoints: list[str] = field(default_factory=lambda: ["udpout:127.0.0.1:14550"])
+    telemetry_rate_hz: float = 10.0
+
+    def validate(self) -> None:
+        if self.telemetry_rate_hz <= 0:
+            raise ValueError("telemetry_rate_hz must be positive")
+
+
+@dataclass(frozen=True)
+class MissionSection:
+    track: list[tuple[float, float]] = field(default_factory=list)  # turn points (north, east) m
+
+
+@dataclass(frozen=True)
+class AutopilotConfig:
+    vehicle: VehicleIds = field(default_factory=VehicleIds)
+    can: CanSection = field(default_factory=CanSection)
+    dvl: DvlSection = field(default_factory=DvlSection)
+    mavlink: MavlinkSection = field(default_factory=MavlinkSection)
+    navigation: NavigationParams = field(default_factory=NavigationParams)
+    control: ControlParams = field(default_factory=ControlParams)
+    guidance: GuidanceParams = field(default_factory=GuidanceParams)
+    failsafe: FailsafeParams = field(default_factory=FailsafeParams)
+    mission: MissionSection = field(default_factory=MissionSection)
+
+    @classmethod
+    def load(cls, path: str | Path) -> AutopilotConfig:
+        return from_mapping(cls, load_toml(path), str(path))
+
+    def core_params(self) -> CoreParams:
+        return CoreParams(
+            system_id=self.vehicle.system_id,
+            component_id=self.vehicle.component_id,
+            control=self.control,
+            guidance=self.guidance,
+            failsafe=self.failsafe,
+        )

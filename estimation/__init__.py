@@ -1,0 +1,1 @@
+"""Estimation: own-ship navigation now; contact tracking with the sonar issue."""

@@ -1,0 +1,265 @@
+"""The UKWIAL SITL: vehicle dynamics plus emulated devices, seen by the autopilot only through the buses.
+
+``Simulator`` is the pure-ish core (state, RNG and device emulation, no I/O). ``SitlRunner`` is the
+shell: CAN port, DVL server, truth log and the clock. Two clocks:
+
+- realtime: one tick per 1/tick_hz of wall time;
+- lockstep: after publishing the AHRS frame of a tick the runner waits (up to
+  ``lockstep_timeout_s``) for the autopilot's RawCommand, then advances. When no command comes it
+  free-runs until commands return, so the ESC timeouts play out in simulated time.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import dronecan
+import numpy as np
+
+from drivers.ahrs import AhrsSample, ahrs_solution
+from drivers.canbus import PRIORITY_HIGH, PRIORITY_LOW, PRIORITY_LOWEST, DroneCANPort, data_type_id
+from drivers.dvl import DvlDeadReckoning, DvlVelocity, dead_reckoning_report, velocity_report
+from drivers.thrusters import ESC_COUNT, ThrusterLayout
+from sitl.devices import AhrsNoise, DvlServer, EscNode, node_status
+from sitl.model import VehicleModel, initial_state, rk4_step, saturate_thrust
+from sitl.scenario import Scenario
+
+log = logging.getLogger(__name__)
+
+
+RAW_COMMAND_DTID = data_type_id(dronecan.uavcan.equipment.esc.RawCommand)
+
+
+@dataclass
+class Simulator:
+    """Vehicle state and device emulation, advanced by :meth:`advance`."""
+
+    scenario: Scenario
+    model: VehicleModel
+    layout: ThrusterLayout = field(default_factory=ThrusterLayout)
+    t_s: float = 0.0
+    x: np.ndarray = field(init=False)
+    escs: list[EscNode] = field(init=False)
+    rng: np.random.Generator = field(init=False)
+    ahrs_noise: AhrsNoise = field(init=False)
+    B: np.ndarray = field(init=False)
+    _dr: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        s = self.scenario
+        self.x = initial_state(
+            s.vehicle.north_m, s.vehicle.east_m, math.radians(s.vehicle.heading_deg), s.vehicle.speed_mps
+        )
+        self.escs = [EscNode(i) for i in range(ESC_COUNT)]
+        self.rng = np.random.default_rng(s.sim.seed)
+        a = s.sensors.ahrs
+        self.ahrs_noise = AhrsNoise(
+            heading_noise_rad=math.radians(a.heading_noise_deg),
+            heading_bias_rad=math.radians(a.heading_bias_deg) * float(self.rng.choice([-1.0, 1.0])),
+            gyro_noise_radps=math.radians(a.gyro_noise_dps),
+            gyro_bias_radps=math.radians(a.gyro_bias_dps) * float(self.rng.choice([-1.0, 1.0])),
+        )
+        self.B = self.layout.matrix()
+        self._dr = np.zeros(2)
+
+    @property
+    def dt_s(self) -> float:
+        return 1.0 / self.scenario.sim.tick_hz
+
+    def command(self, commands: list[int]) -> None:
+        for esc, cmd in zip(self.escs, commands, strict=False):
+            esc.accept(cmd, self.t_s)
+
+    def thrust_demand_n(self) -> np.ndarray:
+        timeout = self.model.thrusters.command_timeout_s
+        demand = [
+            self.escs[t.esc_index].thrust_demand_n(self.t_s, timeout, self.layout)
+            for t in self.layout.thrusters
+        ]
+        return saturate_thrust(np.array(demand), self.layout)
+
+    def advance(self) -> None:
+        """One tick of the dynamics (RK4 substeps), the ESC commands held over it."""
+        demand = self.thrust_demand_n()
+        n = max(1, round(self.dt_s / self.scenario.sim.physics_dt_s))
+        h = self.dt_s / n
+        for _ in range(n):
+            self.x = rk4_step(self.x, demand, h, self.model, self.B)
+        # The DVL's own dead reckoning integrates its measured velocity with its heading.
+        psi = self.x[2]
+        self._dr += self.dt_s * np.array(
+            [
+                math.cos(psi) * self.x[3] - math.sin(psi) * self.x[4],
+                math.sin(psi) * self.x[3] + math.cos(psi) * self.x[4],
+            ]
+        )
+        self.t_s += self.dt_s
+
+    def ahrs(self) -> AhrsSample:
+        heading, rate = self.ahrs_noise.measure(float(self.x[2]), float(self.x[5]), self.rng)
+        return AhrsSample(stamp_s=self.t_s, heading_rad=heading, yaw_rate_radps=rate)
+
+    def dvl_velocity(self) -> DvlVelocity:
+        sigma = self.scenario.sensors.dvl.noise_mps
+        valid = bool(self.rng.random() >= self.scenario.sensors.dvl.dropout_probability)
+        vx, vy = (float(v) + float(self.rng.normal(0.0, sigma)) for v in self.x[3:5])
+        return DvlVelocity(
+            stamp_s=self.t_s,
+            vx_mps=vx if valid else 0.0,
+            vy_mps=vy if valid else 0.0,
+            vz_mps=float(self.rng.normal(0.0, sigma)),
+            fom_mps=sigma * 2.0 if valid else 1.0,
+            valid=valid,
+            altitude_m=self.scenario.sensors.dvl.altitude_m,
+        )
+
+    def dvl_dead_reckoning(self) -> DvlDeadReckoning:
+        return DvlDeadReckoning(
+            stamp_s=self.t_s,
+            x_m=float(self._dr[0]),
+            y_m=float(self._dr[1]),
+            z_m=0.0,
+            std_m=0.01 * self.t_s**0.5,
+            yaw_rad=float(self.x[2]),
+        )
+
+    def thrust_n(self) -> np.ndarray:
+        return self.x[6:10].copy()
+
+    def truth(self) -> dict[str, Any]:
+        """A ground-truth log line: NED, heading clockwise from north."""
+        return {
+            "t_s": round(self.t_s, 4),
+            "own": {
+                "north_m": float(self.x[0]),
+                "east_m": float(self.x[1]),
+                "heading_rad": float(self.x[2]),
+                "u_mps": float(self.x[3]),
+                "v_mps": float(self.x[4]),
+                "r_radps": float(self.x[5]),
+            },
+            "thrust_n": [round(float(f), 2) for f in self.x[6:10]],
+            "contacts": [],
+        }
+
+
+@dataclass
+class SitlRunner:
+    """Connects a :class:`Simulator` to the CAN bus and the DVL socket, and owns the clock."""
+
+    sim: Simulator
+    can_port: DroneCANPort
+    dvl: DvlServer | None
+    truth_log: IO[str] | None = None
+    commands_received: int = 0
+    ticks: int = 0
+    _ports: dict[int, DroneCANPort] = field(default_factory=dict)
+    _absent: bool = True
+
+    def __post_init__(self) -> None:
+        bus = self.can_port.bus
+        # Each device is its own DroneCAN node on the one bus.
+        for esc in self.sim.escs:
+            self._ports[esc.node_id] = DroneCANPort(bus, esc.node_id)
+        self._ports[self.sim.scenario.sensors.ahrs.node_id] = DroneCANPort(
+            bus, self.sim.scenario.sensors.ahrs.node_id
+        )
+
+    def _every(self, rate_hz: float) -> bool:
+        period = max(1, round(self.sim.scenario.sim.tick_hz / rate_hz))
+        return self.ticks % period == 0
+
+    def absorb_commands(self, timeout_s: float = 0.0) -> bool:
+        """Read the bus; apply RawCommands. True when at least one arrived."""
+        got = False
+        deadline = time.monotonic() + timeout_s
+        while True:
+            wait = max(0.0, deadline - time.monotonic()) if not got else 0.0
+            received = self.can_port.poll(timeout_s=wait)
+            for r in received:
+                if r.data_type_id == RAW_COMMAND_DTID:
+                    self.sim.command([int(c) for c in r.payload.cmd])
+                    self.commands_received += 1
+                    got = True
+            if got or time.monotonic() >= deadline:
+                return got
+
+    def publish(self) -> None:
+        """Send this tick's sensor frames and telemetry, and the truth line when due."""
+        sim = self.sim
+        if self.dvl is not None:
+            self.dvl.accept()
+            spec = sim.scenario.sensors.dvl
+            if self._every(spec.rate_hz):
+                self.dvl.send(
+                    velocity_report(sim.dvl_velocity(), transmit_s=sim.t_s, sigma_mps=spec.noise_mps)
+                )
+            if self._every(spec.dead_reckoning_rate_hz):
+                self.dvl.send(dead_reckoning_report(sim.dvl_dead_reckoning()))
+        if self._every(10.0):
+            thrust = sim.thrust_n()
+            by_esc = {t.esc_index: float(thrust[i]) for i, t in enumerate(sim.layout.thrusters)}
+            for esc in sim.escs:
+                status = esc.status(by_esc.get(esc.esc_index, 0.0), sim.model.thrusters, sim.layout, 0.1)
+                self._ports[esc.node_id].broadcast(status, PRIORITY_LOW)
+        if self._every(1.0):
+            for port in self._ports.values():
+                port.broadcast(node_status(sim.t_s), PRIORITY_LOWEST)
+        if self.truth_log is not None and self._every(sim.scenario.sim.truth_rate_hz):
+            self.truth_log.write(json.dumps(sim.truth()) + "\n")
+            self.truth_log.flush()  # readers (tests, plots) follow the log live
+        # The AHRS frame goes last: in lockstep it is the autopilot's cue to compute this tick's command.
+        self._ports[sim.scenario.sensors.ahrs.node_id].broadcast(ahrs_solution(sim.ahrs()), PRIORITY_HIGH)
+
+    def tick(self, *, lockstep: bool) -> None:
+        self.publish()
+        if lockstep:
+            got = self.absorb_commands(0.0 if self._absent else self.sim.scenario.sim.lockstep_timeout_s)
+            if got and self._absent:
+                log.info("autopilot commands arriving: lockstep engaged at t=%.2f s", self.sim.t_s)
+            elif not got and not self._absent:
+                log.warning("no command from the autopilot: free-running at t=%.2f s", self.sim.t_s)
+            self._absent = not got
+        else:
+            self.absorb_commands(0.0)
+        self.sim.advance()
+        self.ticks += 1
+
+    def run(self, *, lockstep: bool, should_stop: Callable[[], bool] = lambda: False) -> dict[str, float]:
+        """Run to the scenario's duration; returns wall time and the real-time factor."""
+        start = time.monotonic()
+        dt = self.sim.dt_s
+        n_ticks = round(self.sim.scenario.sim.duration_s / dt)
+        while self.ticks < n_ticks and not should_stop():
+            self.tick(lockstep=lockstep)
+            if not lockstep:
+                lag = start + self.ticks * dt - time.monotonic()
+                if lag > 0:
+                    time.sleep(lag)
+        wall = time.monotonic() - start
+        return {
+            "sim_time_s": self.sim.t_s,
+            "wall_time_s": wall,
+            "realtime_factor": self.sim.t_s / max(wall, 1e-9),
+        }
+
+    def close(self) -> None:
+        if self.dvl is not None:
+            self.dvl.close()
+        if self.truth_log is not None:
+            self.truth_log.close()
+        self.can_port.close()
+
+
+def open_truth_log(path: str | Path | None) -> IO[str] | None:
+    if path is None:
+        return None
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    return open(path, "w", buffering=1 << 16)

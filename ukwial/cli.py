@@ -1,0 +1,156 @@
+"""``ukwial``: sitl, autopilot, demo and bench."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+from pathlib import Path
+
+from drivers.config import CanSpec, parse_host_port
+from drivers.errors import UkwialError
+
+log = logging.getLogger("ukwial")
+
+
+class _StopFlag:
+    def __init__(self) -> None:
+        self.stop = False
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, self._set)
+
+    def _set(self, *_: object) -> None:
+        self.stop = True
+
+    def __call__(self) -> bool:
+        return self.stop
+
+
+def _cmd_sitl(args: argparse.Namespace) -> int:
+    from sitl.scenario import Scenario
+    from ukwial.runtime import build_sitl
+
+    scenario = Scenario.load(args.scenario)
+    if args.duration is not None:
+        import dataclasses
+
+        scenario = dataclasses.replace(
+            scenario, sim=dataclasses.replace(scenario.sim, duration_s=args.duration)
+        )
+    dvl_port = parse_host_port(args.dvl, "--dvl")[1] if args.dvl else None
+    runner = build_sitl(scenario, CanSpec.parse(args.can), truth_log=args.truth_log, dvl_port=dvl_port)
+    stop = _StopFlag()
+    log.info(
+        "SITL %s on %s, DVL on tcp %d, %s clock",
+        scenario.name,
+        args.can,
+        runner.dvl.port if runner.dvl else 0,
+        "lockstep" if args.lockstep else "realtime",
+    )
+    try:
+        result = runner.run(lockstep=args.lockstep, should_stop=stop)
+    finally:
+        runner.close()
+    log.info(
+        "SITL done: %.1f s simulated in %.1f s (x%.1f)",
+        result["sim_time_s"],
+        result["wall_time_s"],
+        result["realtime_factor"],
+    )
+    return 0
+
+
+def _cmd_autopilot(args: argparse.Namespace) -> int:
+    from autopilot.config import AutopilotConfig
+    from sitl.scenario import Scenario
+    from ukwial.runtime import build_autopilot, with_overrides
+
+    config = AutopilotConfig.load(args.config) if args.config else AutopilotConfig()
+    track = list(Scenario.load(args.track_from).track.points) if args.track_from else None
+    config = with_overrides(config, mavlink=args.mavlink or None, dvl=args.dvl, track=track)
+    can = CanSpec.parse(args.can) if args.can else None
+    app = build_autopilot(config, can)
+    stop = _StopFlag()
+    log.info("autopilot on %s, MAVLink %s", can or config.can.bus, ", ".join(config.mavlink.endpoints))
+    try:
+        app.run(should_stop=stop)
+    finally:
+        app.close()
+    log.info("autopilot stopped after %d cycles; CAN dropped %s", app.cycles, dict(app.can_port.dropped))
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from ukwial.demo import run_demo
+
+    summary = run_demo(args.scenario, Path(args.out))
+    return 0 if summary.get("ok", True) else 1
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from ukwial.bench import run_loop_bench
+
+    if args.what == "loop":
+        run_loop_bench(Path(args.out), can=args.can, duration_s=args.duration)
+        return 0
+    raise UkwialError(f"unknown benchmark {args.what}")
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="ukwial", description=__doc__)
+    p.add_argument("-v", "--verbose", action="store_true")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("sitl", help="run the UKWIAL simulator on a CAN bus")
+    s.add_argument("--scenario", required=True)
+    s.add_argument("--can", default="socketcan:vcan0", help="INTERFACE:CHANNEL in python-can's terms")
+    clock = s.add_mutually_exclusive_group()
+    clock.add_argument(
+        "--lockstep", action="store_true", help="simulated time as fast as the autopilot allows"
+    )
+    clock.add_argument(
+        "--realtime", action="store_true", help="simulated time follows the wall clock (default)"
+    )
+    s.add_argument("--truth-log", help="ground-truth JSON lines file (never read by the autopilot)")
+    s.add_argument("--dvl", help="HOST:PORT for the DVL's TCP server (default from the scenario)")
+    s.add_argument("--duration", type=float, help="override the scenario's duration, s")
+    s.set_defaults(func=_cmd_sitl)
+
+    a = sub.add_parser("autopilot", help="run the vehicle autopilot")
+    a.add_argument("--config", help="autopilot TOML (default: built-in defaults)")
+    a.add_argument("--can", help="INTERFACE:CHANNEL, overrides the config")
+    a.add_argument("--mavlink", action="append", help="MAVLink endpoint (udpin:HOST:PORT, udpout:HOST:PORT)")
+    a.add_argument("--dvl", help="HOST:PORT of the DVL, overrides the config")
+    a.add_argument("--track-from", help="take the preset track from this scenario file")
+    a.set_defaults(func=_cmd_autopilot)
+
+    d = sub.add_parser("demo", help="SITL and autopilot in one process, lockstep, with summary and plots")
+    d.add_argument("--scenario", help="scenario TOML (default: the packaged 'box' track)")
+    d.add_argument("--out", required=True)
+    d.set_defaults(func=_cmd_demo)
+
+    b = sub.add_parser("bench", help="benchmarks")
+    b.add_argument("what", choices=["loop"])
+    b.add_argument("--out", required=True)
+    b.add_argument("--can", help="socketcan:vcan0 to measure over vcan0 (default: in-process virtual bus)")
+    b.add_argument("--duration", type=float, default=120.0, help="simulated seconds per measurement")
+    b.set_defaults(func=_cmd_bench)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO,
+        format="%(asctime)s %(name)s %(levelname)s %(message)s",
+    )
+    try:
+        return int(args.func(args))
+    except UkwialError as err:
+        print(f"ukwial: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,66 @@
+"""Building the SITL runner and the autopilot app from their configuration files."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from autopilot.app import AutopilotApp
+from autopilot.config import AutopilotConfig
+from drivers.canbus import DroneCANPort, open_bus
+from drivers.config import CanSpec, parse_host_port
+from drivers.dvl import DvlClient
+from drivers.mavlink_port import MavlinkPort
+from sitl.devices import DvlServer
+from sitl.model import VehicleModel
+from sitl.scenario import Scenario
+from sitl.simulator import Simulator, SitlRunner, open_truth_log
+
+SITL_NODE_ID = 1  # the simulator's own listener node (it only receives)
+
+
+def build_sitl(
+    scenario: Scenario,
+    can: CanSpec,
+    *,
+    truth_log: str | Path | None = None,
+    dvl_port: int | None = None,
+    with_dvl: bool = True,
+) -> SitlRunner:
+    model = VehicleModel.load(scenario.sim.model or None)
+    sim = Simulator(scenario, model)
+    dvl = None
+    if with_dvl:
+        spec = scenario.sensors.dvl
+        dvl = DvlServer(spec.host, spec.port if dvl_port is None else dvl_port)
+        dvl.open()
+    port = DroneCANPort(open_bus(can), SITL_NODE_ID)
+    return SitlRunner(sim, port, dvl, open_truth_log(truth_log))
+
+
+def build_autopilot(config: AutopilotConfig, can: CanSpec | None = None) -> AutopilotApp:
+    can = can or CanSpec.parse(config.can.bus)
+    host, port = parse_host_port(config.dvl.address, "dvl.address")
+    port_can = DroneCANPort(open_bus(can), config.vehicle.node_id)
+    links = [
+        MavlinkPort(e, config.vehicle.system_id, config.vehicle.component_id)
+        for e in config.mavlink.endpoints
+    ]
+    return AutopilotApp(config, port_can, DvlClient(host, port), links)
+
+
+def with_overrides(
+    config: AutopilotConfig,
+    *,
+    mavlink: list[str] | None = None,
+    dvl: str | None = None,
+    track: list[tuple[float, float]] | None = None,
+) -> AutopilotConfig:
+    if mavlink is not None:
+        config = dataclasses.replace(config, mavlink=dataclasses.replace(config.mavlink, endpoints=mavlink))
+    if dvl is not None:
+        parse_host_port(dvl, "--dvl")
+        config = dataclasses.replace(config, dvl=dataclasses.replace(config.dvl, address=dvl))
+    if track is not None:
+        config = dataclasses.replace(config, mission=dataclasses.replace(config.mission, track=track))
+    return config
