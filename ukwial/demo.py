@@ -48,10 +48,12 @@ class InProcessLoop:
     app: AutopilotApp = field(init=False)
     truth: list[dict[str, Any]] = field(default_factory=list)
     cycles: list[CycleOutput] = field(default_factory=list)
+    channel: str = field(init=False)
 
     def __post_init__(self) -> None:
         # python-can's virtual channels are process-wide: a fresh name per loop keeps loops apart.
-        can = CanSpec("virtual", f"ukwial-{os.getpid()}-{next(_channels)}")
+        self.channel = f"ukwial-{os.getpid()}-{next(_channels)}"
+        can = CanSpec("virtual", self.channel)
         self.runner = build_sitl(self.scenario, can, dvl_port=0)
         cfg = with_overrides(
             self.config,

@@ -1,0 +1,161 @@
+"""``ukwial bench loop``: the closed loop's real-time factor and its control latency.
+
+- real-time factor: simulated seconds per wall second, lockstep clock, AUTO along the box track;
+- control latency: from the end of each AHRS transfer on the bus to the end of the RawCommand the
+  autopilot sends in reply, read by a third listener on the same bus (kernel receive stamps on
+  vcan0, send stamps on the virtual bus), p50 and p99.
+
+In-process (python-can ``virtual``) by default; ``--can socketcan:vcan0`` runs `ukwial sitl` and
+`ukwial autopilot` as two processes over vcan0 (use ``deploy/with-vcan`` where the kernel has no CAN).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import can
+import dronecan
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from autopilot.config import AutopilotConfig
+from autopilot.modes import Mode
+from drivers.canbus import data_type_id
+from sitl.scenario import Scenario, packaged_scenario
+
+AHRS_DTID = data_type_id(dronecan.uavcan.equipment.ahrs.Solution)
+RAW_DTID = data_type_id(dronecan.uavcan.equipment.esc.RawCommand)
+
+
+def transfer_ends(frames: list[can.Message]) -> tuple[list[float], list[float]]:
+    """Stamps of the last frame of each AHRS and RawCommand transfer (no DSDL decoding needed)."""
+    ahrs, raw = [], []
+    for f in frames:
+        if not f.is_extended_id or not f.data or not f.data[-1] & 0x40:
+            continue
+        dtid = (f.arbitration_id >> 8) & 0xFFFF
+        if dtid == AHRS_DTID:
+            ahrs.append(f.timestamp)
+        elif dtid == RAW_DTID:
+            raw.append(f.timestamp)
+    return ahrs, raw
+
+
+def latencies(ahrs: list[float], raw: list[float]) -> np.ndarray:
+    """For each AHRS sample, the time to the first RawCommand after it (before the next sample)."""
+    out = []
+    raw_arr = np.asarray(raw)
+    for i, t in enumerate(ahrs):
+        j = int(np.searchsorted(raw_arr, t))
+        nxt = ahrs[i + 1] if i + 1 < len(ahrs) else np.inf
+        if j < len(raw_arr) and raw_arr[j] < nxt:
+            out.append(raw_arr[j] - t)
+    return np.asarray(out)
+
+
+def _stats(lat: np.ndarray) -> dict[str, float]:
+    if lat.size == 0:
+        return {"samples": 0}
+    return {
+        "samples": int(lat.size),
+        "p50_ms": round(float(np.percentile(lat, 50)) * 1e3, 3),
+        "p99_ms": round(float(np.percentile(lat, 99)) * 1e3, 3),
+        "max_ms": round(float(lat.max()) * 1e3, 3),
+    }
+
+
+def bench_in_process(duration_s: float) -> dict[str, Any]:
+    from ukwial.demo import InProcessLoop
+
+    loop = InProcessLoop(Scenario.load(packaged_scenario("box")), AutopilotConfig())
+    listener = can.Bus(interface="virtual", channel=loop.channel)
+    frames: list[can.Message] = []
+    try:
+        loop.start_auto()
+        while listener.recv(timeout=0) is not None:
+            pass
+        t_sim0, t0 = loop.runner.sim.t_s, time.perf_counter()
+        while loop.runner.sim.t_s < t_sim0 + duration_s:
+            loop.tick()
+            while (m := listener.recv(timeout=0)) is not None:
+                frames.append(m)
+        wall = time.perf_counter() - t0
+        sim = loop.runner.sim.t_s - t_sim0
+    finally:
+        listener.shutdown()
+        loop.close()
+    ahrs, raw = transfer_ends(frames)
+    return {
+        "transport": "virtual (one process)",
+        "sim_s": round(sim, 2),
+        "wall_s": round(wall, 2),
+        "realtime_factor": round(sim / wall, 2),
+        "latency": _stats(latencies(ahrs, raw)),
+    }
+
+
+def bench_vcan(can_spec: str, duration_s: float, workdir: Path) -> dict[str, Any]:
+    from ukwial.stack import ROOT, Stack
+
+    interface, _, channel = can_spec.partition(":")
+    stack = Stack(can_spec, workdir, lockstep=True, scenario=ROOT / "sitl" / "scenarios" / "box.toml")
+    gcs = stack.start()
+    listener = can.Bus(interface=interface, channel=channel)
+    frames: list[can.Message] = []
+    try:
+        stack.wait_sim_time(3.0, 60)
+        for cmd, params in (
+            (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1,)),
+            (mavlink.MAV_CMD_DO_SET_MODE, (1, Mode.AUTO)),
+        ):
+            ack = gcs.command(cmd, *params)
+            if ack.result != mavlink.MAV_RESULT_ACCEPTED:
+                raise RuntimeError(f"command {cmd} refused")
+        while listener.recv(timeout=0) is not None:
+            pass
+        t_sim0, t0 = stack.sim_time(), time.perf_counter()
+        while stack.sim_time() < t_sim0 + duration_s:
+            while (m := listener.recv(timeout=0.05)) is not None:
+                frames.append(m)
+            gcs.drain()
+        wall = time.perf_counter() - t0
+        sim = stack.sim_time() - t_sim0
+    finally:
+        listener.shutdown()
+        stack.stop()
+    ahrs, raw = transfer_ends(frames)
+    return {
+        "transport": f"{can_spec} (two processes)",
+        "sim_s": round(sim, 2),
+        "wall_s": round(wall, 2),
+        "realtime_factor": round(sim / wall, 2),
+        "latency": _stats(latencies(ahrs, raw)),
+    }
+
+
+def run_loop_bench(out: Path, *, can: str | None, duration_s: float) -> dict[str, Any]:
+    out.mkdir(parents=True, exist_ok=True)
+    if can:
+        with tempfile.TemporaryDirectory() as tmp:
+            result = bench_vcan(can, duration_s, Path(tmp))
+    else:
+        result = bench_in_process(duration_s)
+    result["machine"] = {
+        "python": platform.python_version(),
+        "kernel": platform.release(),
+        "cpus": os.cpu_count(),
+    }
+    (out / "loop.json").write_text(json.dumps(result, indent=2) + "\n")
+    lat = result["latency"]
+    print(
+        f"{result['transport']}: real-time factor x{result['realtime_factor']} "
+        f"({result['sim_s']} s simulated in {result['wall_s']} s); control latency "
+        f"p50 {lat.get('p50_ms')} ms, p99 {lat.get('p99_ms')} ms over {lat['samples']} cycles"
+    )
+    return result

@@ -1,0 +1,140 @@
+"""`ukwial sitl` and `ukwial autopilot` as two child processes, for the SITL tests and benchmarks."""
+
+from __future__ import annotations
+
+import json
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ukwial.gcs import GroundStation
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def free_port(kind: int = socket.SOCK_DGRAM) -> int:
+    s = socket.socket(socket.AF_INET, kind)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+@dataclass
+class Stack:
+    can: str
+    workdir: Path
+    lockstep: bool
+    scenario: Path
+    config: Path = ROOT / "deploy" / "vehicle.toml"
+    sitl: subprocess.Popen[bytes] | None = None
+    autopilot: subprocess.Popen[bytes] | None = None
+    gcs: GroundStation | None = None
+    truth_path: Path = field(init=False)
+    dvl: str = field(init=False)
+    mav_port: int = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.workdir.mkdir(parents=True, exist_ok=True)
+        self.truth_path = self.workdir / "truth.jsonl"
+        self.dvl = f"127.0.0.1:{free_port(socket.SOCK_STREAM)}"
+        self.mav_port = free_port()
+
+    def _spawn(self, args: list[str], log_name: str) -> subprocess.Popen[bytes]:
+        with open(self.workdir / log_name, "w") as log:
+            return subprocess.Popen(
+                [sys.executable, "-m", "ukwial.cli", *args], cwd=ROOT, stdout=log, stderr=subprocess.STDOUT
+            )
+
+    def start(self, connect_timeout_s: float = 60.0) -> GroundStation:
+        clock = "--lockstep" if self.lockstep else "--realtime"
+        self.sitl = self._spawn(
+            [
+                "sitl",
+                "--scenario",
+                str(self.scenario),
+                "--can",
+                self.can,
+                clock,
+                "--truth-log",
+                str(self.truth_path),
+                "--dvl",
+                self.dvl,
+            ],
+            "sitl.log",
+        )
+        self.start_autopilot()
+        self.gcs = GroundStation(self.mav_port)
+        self.gcs.connect(connect_timeout_s)
+        return self.gcs
+
+    def start_autopilot(self, extra: list[str] | None = None) -> None:
+        self.autopilot = self._spawn(
+            [
+                "autopilot",
+                "--config",
+                str(self.config),
+                "--can",
+                self.can,
+                "--dvl",
+                self.dvl,
+                "--mavlink",
+                f"udpin:127.0.0.1:{self.mav_port}",
+                "--track-from",
+                str(self.scenario),
+                *(extra or []),
+            ],
+            "autopilot.log",
+        )
+
+    def truth(self) -> list[dict[str, Any]]:
+        out: list[dict[str, Any]] = []
+        if not self.truth_path.exists():
+            return out
+        with open(self.truth_path) as f:
+            for line in f:
+                if line.endswith("\n"):
+                    out.append(json.loads(line))
+        return out
+
+    def sim_time(self) -> float:
+        t = self.truth()
+        return float(t[-1]["t_s"]) if t else 0.0
+
+    def wait_sim_time(self, t_s: float, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while self.sim_time() < t_s:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"simulation did not reach {t_s} s")
+            if self.sitl is not None and self.sitl.poll() is not None:
+                raise RuntimeError("SITL died:\n" + self.logs())
+            if self.gcs is not None:
+                self.gcs.drain()
+            time.sleep(0.2)
+
+    def logs(self) -> str:
+        parts = []
+        for name in ("sitl.log", "autopilot.log"):
+            p = self.workdir / name
+            if p.exists():
+                parts.append(f"--- {name}\n" + p.read_text()[-3000:])
+        return "\n".join(parts)
+
+    def stop(self) -> None:
+        for p in (self.autopilot, self.sitl):
+            if p is not None and p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        for p in (self.autopilot, self.sitl):
+            if p is not None:
+                try:
+                    p.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+        if self.gcs is not None:
+            self.gcs.close()
