@@ -121,7 +121,8 @@ def bench_vcan(can_spec: str, duration_s: float, workdir: Path) -> dict[str, Any
             pass
         t_sim0, t0 = stack.sim_time(), time.perf_counter()
         while stack.sim_time() < t_sim0 + duration_s:
-            while (m := listener.recv(timeout=0.05)) is not None:
+            until = time.monotonic() + 0.2
+            while time.monotonic() < until and (m := listener.recv(timeout=0.05)) is not None:
                 frames.append(m)
             gcs.drain()
         wall = time.perf_counter() - t0

@@ -103,8 +103,19 @@ class Stack:
         return out
 
     def sim_time(self) -> float:
-        t = self.truth()
-        return float(t[-1]["t_s"]) if t else 0.0
+        """Simulated time of the last complete truth line (reads only the file's tail)."""
+        if not self.truth_path.exists():
+            return 0.0
+        with open(self.truth_path, "rb") as f:
+            f.seek(0, 2)
+            f.seek(max(0, f.tell() - 4096))
+            lines = f.read().split(b"\n")
+        for line in reversed(lines[:-1]):  # the last piece is a partial line or empty
+            try:
+                return float(json.loads(line)["t_s"])
+            except (ValueError, KeyError):
+                continue
+        return 0.0
 
     def wait_sim_time(self, t_s: float, timeout_s: float) -> None:
         deadline = time.monotonic() + timeout_s
