@@ -3,7 +3,8 @@
 The AHRS sample is the loop's clock (as an IMU-driven flight controller's is): navigation predicts to
 its timestamp, the DVL reports that arrived are fused, MAVLink input is handled, and one cycle of the
 core runs and sends ``esc.RawCommand``. The same code runs against hardware, the two-process SITL over
-vcan0, and the in-process demo; only the configuration differs.
+vcan0, and the in-process demo; only the configuration differs. Nothing here blocks but the wait for
+the next CAN frame, bounded by the caller's timeout.
 """
 
 from __future__ import annotations
@@ -12,17 +13,22 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 import dronecan
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from autopilot import mission as missions
+from autopilot import params as parameters
 from autopilot import telemetry
 from autopilot.config import AutopilotConfig
+from autopilot.link import DATA_STREAMS, DEFAULT_RATES_HZ, Router, StreamScheduler, message_name
+from autopilot.mission import MissionServer, Origin
 from autopilot.vehicle import CycleOutput, VehicleCore
 from drivers.ahrs import AhrsDecodeError, ahrs_from_dronecan
 from drivers.canbus import PRIORITY_HIGH, DroneCANPort, data_type_id
 from drivers.dvl import DvlClient, DvlVelocity
-from drivers.mavlink_port import MavlinkPort
 from drivers.thrusters import ESC_COUNT, EscStatusSample, esc_status_from_dronecan, raw_command
 from estimation.navigation import Navigator
 
@@ -31,6 +37,12 @@ log = logging.getLogger(__name__)
 AHRS_DTID = data_type_id(dronecan.uavcan.equipment.ahrs.Solution)
 ESC_STATUS_DTID = data_type_id(dronecan.uavcan.equipment.esc.Status)
 NODE_STATUS_DTID = data_type_id(dronecan.uavcan.protocol.NodeStatus)
+LINK_COMMANDS = (
+    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+    mavlink.MAV_CMD_REQUEST_MESSAGE,
+    mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+)
+ESC_STALE_S = 1.0
 
 
 @dataclass
@@ -38,24 +50,59 @@ class AutopilotApp:
     config: AutopilotConfig
     can_port: DroneCANPort
     dvl: DvlClient
-    mavlink_ports: list[MavlinkPort]
+    router: Router
+    state_dir: Path | None = None
+    # A track given on the command line (--track-from) replaces a stored mission; one in the config
+    # file is only the default for a vehicle with no mission yet.
+    track_forced: bool = False
     core: VehicleCore = field(init=False)
     navigator: Navigator = field(init=False)
+    missions: MissionServer = field(init=False)
+    streams: StreamScheduler = field(init=False)
     esc_status: dict[int, EscStatusSample] = field(default_factory=dict)
     nodes_seen: dict[int, float] = field(default_factory=dict)
     cycles: int = 0
     rejected: dict[str, int] = field(default_factory=dict)
     on_cycle: Callable[[CycleOutput], None] | None = None
+    last_cycle: CycleOutput | None = None
+    _defaults: AutopilotConfig = field(init=False)
     _last_ahrs_wall_s: float = field(default_factory=time.monotonic)
     _boot_wall_s: float = field(default_factory=time.monotonic)
-    _next_heartbeat_s: float = 0.0
-    _next_telemetry_s: float = 0.0
     _failsafe_active: bool = False
+    _reported: int = 0
     _last_zero_wall_s: float = 0.0
+    _busy_s: float = 0.0
+    _load_window_start_s: float = field(default_factory=time.monotonic)
+    _load: float = 0.0
 
     def __post_init__(self) -> None:
-        self.core = VehicleCore(self.config.core_params(), self.config.mission.track)
+        self._defaults = self.config
+        if self.state_dir is not None:
+            stored = parameters.load_overrides(self.state_dir / "params.toml")
+            self.config = parameters.apply_overrides(self.config, stored, str(self.state_dir / "params.toml"))
+        self.core = VehicleCore(self.config.core_params(), [])
         self.navigator = Navigator(self.config.navigation)
+        origin = Origin(self.config.origin.lat_deg, self.config.origin.lon_deg)
+        self.missions = MissionServer(origin, self.config.vehicle.system_id, self.config.vehicle.component_id)
+        stored_items = missions.load(self._mission_path) if self.state_dir is not None else []
+        if self.config.mission.track and (self.track_forced or not stored_items):
+            self.missions.items = missions.track_items(list(self.config.mission.track), origin)
+            self._persist_mission()
+        else:
+            self.missions.items = stored_items
+        self.core.set_track(self.missions.track())
+        rates = dict(DEFAULT_RATES_HZ)
+        rates.update(self.config.mavlink.rates_hz)
+        self.streams = StreamScheduler({k: v for k, v in rates.items() if v > 0})
+
+    @property
+    def _mission_path(self) -> Path:
+        assert self.state_dir is not None
+        return self.state_dir / "mission.waypoints"
+
+    def _persist_mission(self) -> None:
+        if self.state_dir is not None:
+            missions.save(self._mission_path, self.missions.items)
 
     def _reject(self, reason: str) -> None:
         self.rejected[reason] = self.rejected.get(reason, 0) + 1
@@ -63,13 +110,11 @@ class AutopilotApp:
     def _time_boot_ms(self) -> int:
         return int((time.monotonic() - self._boot_wall_s) * 1000) & 0xFFFFFFFF
 
-    def send_mavlink(self, msg: mavlink.MAVLink_message) -> None:
-        for port in self.mavlink_ports:
-            port.send(msg)
-
+    # ---- the loop -----------------------------------------------------------------------------
     def spin_once(self, timeout_s: float = 0.05) -> int:
         """Wait up to ``timeout_s`` for bus traffic, then process everything pending. Returns cycles run."""
         received = self.can_port.poll(timeout_s=timeout_s)
+        t_busy = time.monotonic()
         ran = 0
         for r in received:
             if r.data_type_id == AHRS_DTID and r.source_node_id == self.config.can.ahrs_node_id:
@@ -85,7 +130,7 @@ class AutopilotApp:
                 self._handle_mavlink()
                 ran += self._cycle()
             elif r.data_type_id == ESC_STATUS_DTID:
-                s = esc_status_from_dronecan(r.payload, r.stamp_s)
+                s = esc_status_from_dronecan(r.payload, time.monotonic())
                 if 0 <= s.esc_index < ESC_COUNT:
                     self.esc_status[s.esc_index] = s
                 else:
@@ -97,19 +142,20 @@ class AutopilotApp:
             self._handle_mavlink()
             self._watchdog()
         self._periodic()
+        self._account_load(time.monotonic() - t_busy)
         return ran
+
+    def _account_load(self, busy_s: float) -> None:
+        self._busy_s += busy_s
+        now = time.monotonic()
+        if now - self._load_window_start_s >= 1.0:
+            self._load = self._busy_s / (now - self._load_window_start_s)
+            self._busy_s, self._load_window_start_s = 0.0, now
 
     def _fuse_dvl(self) -> None:
         for report in self.dvl.poll(time.monotonic()):
             if isinstance(report, DvlVelocity):
                 self.navigator.on_dvl(report)
-
-    def _handle_mavlink(self) -> None:
-        now = self.navigator.stamp_s or 0.0
-        for port in self.mavlink_ports:
-            for msg in port.poll():
-                for reply in self.core.handle(msg, now):
-                    port.send(reply)
 
     def _cycle(self) -> int:
         own = self.navigator.solution()
@@ -121,6 +167,15 @@ class AutopilotApp:
         out = self.core.step(own, own.stamp_s)
         self.can_port.broadcast(raw_command(out.esc_commands), PRIORITY_HIGH)
         self.cycles += 1
+        self.last_cycle = out
+        if len(self.core.reached) < self._reported:
+            self._reported = 0  # a new track started
+        for i in self.core.reached[self._reported :]:
+            # Turn point i of the track is mission item i + 1 (item 0 is home).
+            self.router.send(mavlink.MAVLink_mission_item_reached_message(i + 1))
+            self.missions.current_seq = min(i + 2, max(1, len(self.missions.items) - 1))
+            self.router.send(self.missions.current_message())
+        self._reported = len(self.core.reached)
         if self.on_cycle is not None:
             self.on_cycle(out)
         return 1
@@ -137,20 +192,186 @@ class AutopilotApp:
             self._last_zero_wall_s = now
             self.can_port.broadcast(raw_command([0] * ESC_COUNT), PRIORITY_HIGH)
 
-    def _periodic(self) -> None:
+    # ---- MAVLink in ---------------------------------------------------------------------------
+    def _handle_mavlink(self) -> None:
+        now_vehicle = self.navigator.stamp_s or 0.0
         now = time.monotonic()
+        for msg, channel in self.router.poll():
+            kind = msg.get_type()
+            try:
+                if kind.startswith("MISSION_"):
+                    for reply, peer in self.missions.handle(msg, channel, now):
+                        self.router.send(reply, to=peer)
+                    self._mission_changed()
+                elif kind.startswith("PARAM_"):
+                    self._param(msg, channel)
+                elif kind in ("COMMAND_LONG", "COMMAND_INT") and int(msg.command) in LINK_COMMANDS:
+                    self._link_command(msg, channel)
+                elif kind == "REQUEST_DATA_STREAM":
+                    self._data_stream(msg)
+                else:
+                    for reply in self.core.handle(msg, now_vehicle):
+                        self.router.send(reply, to=channel)
+            except (ValueError, TypeError, OverflowError) as err:
+                # A field that decodes but cannot be used (e.g. a NaN where an index belongs).
+                self._reject(f"bad_{kind.lower()}")
+                log.debug("dropped %s: %s", kind, err)
+        for reply, peer in self.missions.tick(now):
+            self.router.send(reply, to=peer)
+
+    def _mission_changed(self) -> None:
+        if not self.missions.changed:
+            return
+        self.missions.changed = False
+        self._persist_mission()
+        self.core.set_track(self.missions.track())
+        self.core._event(f"Mission: {max(0, len(self.missions.items) - 1)} items")
+
+    def _param(self, msg: Any, channel: Any) -> None:
+        kind = msg.get_type()
+        if getattr(msg, "target_system", self.config.vehicle.system_id) != self.config.vehicle.system_id:
+            return
+        if kind == "PARAM_REQUEST_LIST":
+            for i in range(len(parameters.PARAMS)):
+                self.router.send(parameters.param_value(self.config, i), to=channel)
+        elif kind == "PARAM_REQUEST_READ":
+            index = int(msg.param_index)
+            if index < 0:
+                name = _param_name(msg.param_id)
+                index = next((i for i, p in enumerate(parameters.PARAMS) if p.name == name), -1)
+            if 0 <= index < len(parameters.PARAMS):
+                self.router.send(parameters.param_value(self.config, index), to=channel)
+            else:
+                self._reject("param_unknown")
+        elif kind == "PARAM_SET":
+            name = _param_name(msg.param_id)
+            spec = parameters.BY_NAME.get(name)
+            if spec is None:
+                self._reject("param_unknown")
+                self.core._event(f"Param {name} unknown", mavlink.MAV_SEVERITY_WARNING)
+                return
+            try:
+                new = parameters.with_value(self.config, spec, float(msg.param_value))
+            except parameters.ParamError as err:
+                self._reject("param_range")
+                self.core._event(str(err), mavlink.MAV_SEVERITY_WARNING)
+                new = self.config
+            else:
+                self.config = new
+                self.core.apply_params(new.core_params())
+                self.navigator.params = new.navigation
+                if self.state_dir is not None:
+                    parameters.save_overrides(self.state_dir / "params.toml", new, self._defaults)
+            index = parameters.PARAMS.index(spec)
+            # The reply carries the value now in force: the new one, or the old one if refused.
+            self.router.send(parameters.param_value(new, index))
+
+    def _link_command(self, msg: Any, channel: Any) -> None:
+        cmd = int(msg.command)
+        result = mavlink.MAV_RESULT_ACCEPTED
+        if cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            name = message_name(int(msg.param1))
+            interval_us = float(msg.param2)
+            if name is None or name not in DEFAULT_RATES_HZ:
+                result = mavlink.MAV_RESULT_DENIED
+            elif interval_us == 0:
+                self.streams.reset(name)
+            elif interval_us < 0:
+                self.streams.set_rate(name, 0.0)
+            else:
+                self.streams.set_rate(name, min(50.0, 1e6 / interval_us))
+        elif cmd in (mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
+            name = (
+                "AUTOPILOT_VERSION"
+                if cmd != mavlink.MAV_CMD_REQUEST_MESSAGE
+                else message_name(int(msg.param1))
+            )
+            reply = self._build(name) if name is not None else None
+            if reply is None:
+                result = mavlink.MAV_RESULT_DENIED
+            else:
+                self.router.send(
+                    mavlink.MAVLink_command_ack_message(
+                        cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+                    ),
+                    to=channel,
+                )
+                self.router.send(reply, to=channel)
+                return
+        self.router.send(
+            mavlink.MAVLink_command_ack_message(
+                cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+            ),
+            to=channel,
+        )
+
+    def _data_stream(self, msg: Any) -> None:
+        if msg.target_system != self.config.vehicle.system_id:
+            return
+        names = DATA_STREAMS.get(int(msg.req_stream_id), ())
+        for name in names:
+            self.streams.set_rate(name, float(msg.req_message_rate) if msg.start_stop else 0.0)
+
+    # ---- MAVLink out --------------------------------------------------------------------------
+    def _health(self) -> telemetry.Health:
+        now = time.monotonic()
+        own = self.navigator.solution()
+        escs = len(self.esc_status) >= 4 and all(
+            now - s.stamp_s < ESC_STALE_S for s in self.esc_status.values()
+        )
+        return telemetry.Health(
+            ahrs=not self._failsafe_active and own is not None,
+            dvl=own is not None and own.healthy,
+            escs=escs,
+            armed=self.core.armed,
+        )
+
+    def _build(self, name: str) -> Any:
+        own = self.navigator.solution()
+        ms = self._time_boot_ms()
+        origin = self.missions.origin
+        cycle = self.last_cycle
+        if name == "HEARTBEAT":
+            return telemetry.heartbeat(self.core.mode, self.core.armed)
+        if name == "SYS_STATUS":
+            return telemetry.sys_status(self._health(), self._load)
+        if name == "AUTOPILOT_VERSION":
+            return telemetry.autopilot_version(self.config.vehicle.system_id)
+        if name == "HOME_POSITION":
+            return telemetry.home_position(origin)
+        if name == "MISSION_CURRENT":
+            return self.missions.current_message()
+        if name == "SERVO_OUTPUT_RAW":
+            return telemetry.servo_output(cycle, ms * 1000)
+        if name == "ESC_TELEMETRY_1_TO_4":
+            return telemetry.esc_telemetry(self.esc_status, 0)
+        if name == "ESC_TELEMETRY_5_TO_8":
+            return telemetry.esc_telemetry(self.esc_status, 4)
+        if name == "POSITION_TARGET_LOCAL_NED":
+            return telemetry.position_target(cycle, ms)
+        if own is None:
+            return None
+        if name == "ATTITUDE":
+            return telemetry.attitude(own, ms)
+        if name == "LOCAL_POSITION_NED":
+            return telemetry.local_position(own, ms)
+        if name == "GLOBAL_POSITION_INT":
+            return telemetry.global_position(own, origin, ms)
+        if name == "VFR_HUD":
+            return telemetry.vfr_hud(own, cycle, self.config.core_params().layout.max_forward_n)
+        if name == "NAV_CONTROLLER_OUTPUT":
+            idx = self.core.active_index
+            target = self.core.track[idx] if idx is not None else None
+            return telemetry.nav_controller_output(own, cycle, target)
+        return None
+
+    def _periodic(self) -> None:
         for severity, text in self.core.take_events():
-            self.send_mavlink(telemetry.statustext(severity, text))
-        if now >= self._next_heartbeat_s:
-            self._next_heartbeat_s = now + 1.0
-            self.send_mavlink(telemetry.heartbeat(self.core.mode, self.core.armed))
-        if now >= self._next_telemetry_s:
-            self._next_telemetry_s = now + 1.0 / self.config.mavlink.telemetry_rate_hz
-            own = self.navigator.solution()
-            if own is not None:
-                ms = self._time_boot_ms()
-                self.send_mavlink(telemetry.attitude(own, ms))
-                self.send_mavlink(telemetry.local_position(own, ms))
+            self.router.send(telemetry.statustext(severity, text))
+        for name in self.streams.due(time.monotonic()):
+            msg = self._build(name)
+            if msg is not None:
+                self.router.send(msg)
 
     def run(self, should_stop: Callable[[], bool] = lambda: False) -> None:
         while not should_stop():
@@ -159,5 +380,9 @@ class AutopilotApp:
     def close(self) -> None:
         self.dvl.close()
         self.can_port.close()
-        for p in self.mavlink_ports:
-            p.close()
+        self.router.close()
+
+
+def _param_name(raw: Any) -> str:
+    text = raw.decode(errors="replace") if isinstance(raw, bytes) else str(raw)
+    return text.split("\x00")[0].strip()

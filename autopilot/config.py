@@ -46,11 +46,41 @@ class DvlSection:
 @dataclass(frozen=True)
 class MavlinkSection:
     endpoints: list[str] = field(default_factory=lambda: ["udpout:127.0.0.1:14550"])
-    telemetry_rate_hz: float = 10.0
+    # Message name -> rate in Hz, over the defaults in autopilot/link.py (0 disables a stream).
+    rates_hz: dict[str, float] = field(default_factory=dict)
+    tlog: bool = True
+    tlog_max_mb: float = 64.0
+    tlog_keep: int = 5
 
     def validate(self) -> None:
-        if self.telemetry_rate_hz <= 0:
-            raise ValueError("telemetry_rate_hz must be positive")
+        from autopilot.link import DEFAULT_RATES_HZ
+
+        for name, rate in self.rates_hz.items():
+            if name not in DEFAULT_RATES_HZ:
+                raise ValueError(f"rates_hz: unknown stream {name} (known: {', '.join(DEFAULT_RATES_HZ)})")
+            if not isinstance(rate, int | float) or isinstance(rate, bool) or not 0 <= rate <= 50:
+                raise ValueError(f"rates_hz.{name}: a rate in Hz from 0 to 50")
+        if self.tlog_max_mb <= 0 or self.tlog_keep < 1:
+            raise ValueError("tlog_max_mb must be positive and tlog_keep at least 1")
+
+
+@dataclass(frozen=True)
+class OriginSection:
+    """The local NED frame's origin; also the HOME_POSITION (Gulf of Gdansk by default)."""
+
+    lat_deg: float = 54.52
+    lon_deg: float = 18.60
+
+    def validate(self) -> None:
+        if not -89 < self.lat_deg < 89 or not -180 <= self.lon_deg <= 180:
+            raise ValueError("origin out of range")
+
+
+@dataclass(frozen=True)
+class StorageSection:
+    """Where the mission, the parameters set over MAVLink and the .tlogs live."""
+
+    state_dir: str = "~/.local/state/ukwial"
 
 
 @dataclass(frozen=True)
@@ -69,6 +99,8 @@ class AutopilotConfig:
     guidance: GuidanceParams = field(default_factory=GuidanceParams)
     failsafe: FailsafeParams = field(default_factory=FailsafeParams)
     mission: MissionSection = field(default_factory=MissionSection)
+    origin: OriginSection = field(default_factory=OriginSection)
+    storage: StorageSection = field(default_factory=StorageSection)
 
     @classmethod
     def load(cls, path: str | Path) -> AutopilotConfig:

@@ -1,24 +1,80 @@
-"""Vehicle state -> MAVLink messages for ground stations (ArduSub-compatible identity)."""
+"""Vehicle state -> MAVLink messages for ground stations (ArduSub-compatible identity).
+
+Pure builders: each takes the state it reports and returns a pymavlink message object.
+"""
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot.modes import Mode
+from autopilot.mission import Origin
+from autopilot.modes import MODES, Mode
+from autopilot.vehicle import CycleOutput
+from drivers.thrusters import ESC_COUNT, RAW_COMMAND_MAX, EscStatusSample
 from estimation.navigation import OwnShip
+
+S = mavlink  # short alias for the MAV_SYS_STATUS_SENSOR_* bits
+
+VERSION = (0, 1, 0)
+CAPABILITIES = (
+    mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+)
+
+
+@dataclass(frozen=True)
+class Health:
+    ahrs: bool
+    dvl: bool
+    escs: bool
+    armed: bool
 
 
 def heartbeat(mode: Mode, armed: bool) -> mavlink.MAVLink_heartbeat_message:
-    base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+    base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    if MODES[mode].holds_heading:
+        base |= mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+    else:
+        base |= mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
     if armed:
         base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     if mode in (Mode.AUTO, Mode.GUIDED):
         base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+    if mode == Mode.AUTO:
+        base |= mavlink.MAV_MODE_FLAG_AUTO_ENABLED
     status = mavlink.MAV_STATE_ACTIVE if armed else mavlink.MAV_STATE_STANDBY
     return mavlink.MAVLink_heartbeat_message(
         mavlink.MAV_TYPE_SUBMARINE, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, base, int(mode), status, 3
+    )
+
+
+def sys_status(h: Health, load_fraction: float) -> mavlink.MAVLink_sys_status_message:
+    sensors = {
+        S.MAV_SYS_STATUS_SENSOR_3D_GYRO: h.ahrs,
+        S.MAV_SYS_STATUS_SENSOR_3D_MAG: h.ahrs,
+        S.MAV_SYS_STATUS_AHRS: h.ahrs,
+        S.MAV_SYS_STATUS_SENSOR_VISION_POSITION: h.dvl,  # the DVL's velocity aiding
+        S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS: h.escs,
+        S.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL: h.ahrs,
+        S.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION: h.ahrs,
+        S.MAV_SYS_STATUS_SENSOR_YAW_POSITION: h.ahrs,
+        S.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL: h.ahrs and h.dvl,
+    }
+    present = 0
+    healthy = 0
+    for bit, ok in sensors.items():
+        present |= bit
+        healthy |= bit if ok else 0
+    enabled = present if h.armed else present & ~S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    return mavlink.MAVLink_sys_status_message(
+        present, enabled, healthy, min(1000, round(load_fraction * 1000)), 48000, -1, -1, 0, 0, 0, 0, 0, 0
     )
 
 
@@ -34,9 +90,142 @@ def local_position(own: OwnShip, time_boot_ms: int) -> mavlink.MAVLink_local_pos
     )
 
 
+def global_position(
+    own: OwnShip, origin: Origin, time_boot_ms: int
+) -> mavlink.MAVLink_global_position_int_message:
+    lat, lon = origin.to_global(own.north_m, own.east_m)
+    return mavlink.MAVLink_global_position_int_message(
+        time_boot_ms,
+        round(lat * 1e7),
+        round(lon * 1e7),
+        0,
+        0,
+        round(own.v_north_mps * 100),
+        round(own.v_east_mps * 100),
+        0,
+        round(heading_deg(own) * 100) % 36000,
+    )
+
+
+def home_position(origin: Origin) -> mavlink.MAVLink_home_position_message:
+    return mavlink.MAVLink_home_position_message(
+        round(origin.lat_deg * 1e7),
+        round(origin.lon_deg * 1e7),
+        0,
+        0.0,
+        0.0,
+        0.0,
+        [1.0, 0.0, 0.0, 0.0],
+        0.0,
+        0.0,
+        0.0,
+    )
+
+
+def vfr_hud(own: OwnShip, cycle: CycleOutput | None, max_thrust_n: float) -> mavlink.MAVLink_vfr_hud_message:
+    throttle = 0
+    if cycle is not None:
+        throttle = min(100, round(100 * float(abs(cycle.allocation.thrust_n).mean()) / max_thrust_n))
+    return mavlink.MAVLink_vfr_hud_message(
+        own.speed_mps, own.speed_mps, round(heading_deg(own)) % 360, throttle, 0.0, 0.0
+    )
+
+
+def nav_controller_output(
+    own: OwnShip, cycle: CycleOutput | None, target: tuple[float, float] | None
+) -> mavlink.MAVLink_nav_controller_output_message:
+    bearing = round(heading_deg(own))
+    target_bearing, dist = bearing, 0
+    if cycle is not None and cycle.setpoint is not None and cycle.setpoint.heading_rad is not None:
+        bearing = round(math.degrees(cycle.setpoint.heading_rad))
+    if target is not None:
+        target_bearing = round(math.degrees(math.atan2(target[1] - own.east_m, target[0] - own.north_m)))
+        dist = min(65535, round(math.hypot(target[0] - own.north_m, target[1] - own.east_m)))
+    xtrack = 0.0 if cycle is None or cycle.cross_track_m is None else cycle.cross_track_m
+    return mavlink.MAVLink_nav_controller_output_message(
+        0.0, 0.0, bearing, target_bearing, dist, 0.0, 0.0, xtrack
+    )
+
+
+def position_target(
+    cycle: CycleOutput | None, time_boot_ms: int
+) -> mavlink.MAVLink_position_target_local_ned_message:
+    from autopilot.setpoint import IGNORE_ACCEL, IGNORE_POSITION, IGNORE_VZ, IGNORE_YAW, IGNORE_YAW_RATE
+
+    sp = cycle.setpoint if cycle is not None else None
+    d = cycle.demand if cycle is not None else None
+    mask = IGNORE_POSITION | IGNORE_VZ | IGNORE_ACCEL
+    heading = sp.heading_rad if sp is not None else (d.heading_rad if d is not None else None)
+    rate = sp.yaw_rate_radps if sp is not None else (d.yaw_rate_radps if d is not None else None)
+    mask |= IGNORE_YAW if heading is None else 0
+    mask |= IGNORE_YAW_RATE if rate is None else 0
+    vx = d.surge_mps if d is not None else 0.0
+    vy = d.sway_mps if d is not None else 0.0
+    return mavlink.MAVLink_position_target_local_ned_message(
+        time_boot_ms,
+        mavlink.MAV_FRAME_BODY_NED,
+        mask,
+        0.0,
+        0.0,
+        0.0,
+        vx,
+        vy,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        heading or 0.0,
+        rate or 0.0,
+    )
+
+
+def servo_output(cycle: CycleOutput | None, time_usec: int) -> mavlink.MAVLink_servo_output_raw_message:
+    """ESC commands as PWM the way ArduSub reports its motors: 1100..1900 us around 1500."""
+    cmds = cycle.esc_commands if cycle is not None else [0] * ESC_COUNT
+    pwm = [1500 + round(400 * c / RAW_COMMAND_MAX) for c in cmds] + [0] * (8 - len(cmds))
+    return mavlink.MAVLink_servo_output_raw_message(time_usec & 0xFFFFFFFF, 0, *pwm[:8])
+
+
+def esc_telemetry(
+    status: dict[int, EscStatusSample], first: int
+) -> mavlink.MAVLink_esc_telemetry_1_to_4_message | mavlink.MAVLink_esc_telemetry_5_to_8_message:
+    temps, volts, amps, totals, rpms, counts = [], [], [], [], [], []
+    for i in range(first, first + 4):
+        s = status.get(i)
+        temps.append(0 if s is None else max(0, min(255, round(s.temperature_k - 273.15))))
+        volts.append(0 if s is None else min(65535, round(s.voltage_v * 100)))
+        amps.append(0 if s is None else min(65535, round(abs(s.current_a) * 100)))
+        totals.append(0)
+        rpms.append(0 if s is None else min(65535, abs(s.rpm)))
+        counts.append(0 if s is None else min(65535, s.error_count))
+    cls = (
+        mavlink.MAVLink_esc_telemetry_1_to_4_message
+        if first == 0
+        else mavlink.MAVLink_esc_telemetry_5_to_8_message
+    )
+    return cls(temps, volts, amps, totals, rpms, counts)
+
+
+def autopilot_version(system_id: int) -> mavlink.MAVLink_autopilot_version_message:
+    major, minor, patch = VERSION
+    sw = (major << 24) | (minor << 16) | (patch << 8) | mavlink.FIRMWARE_VERSION_TYPE_DEV
+    return mavlink.MAVLink_autopilot_version_message(
+        CAPABILITIES, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x554B5749414C0000 | system_id
+    )
+
+
 def statustext(severity: int, text: str) -> mavlink.MAVLink_statustext_message:
     return mavlink.MAVLink_statustext_message(severity, text.encode()[:50])
 
 
 def heading_deg(own: OwnShip) -> float:
     return math.degrees(own.heading_rad) % 360.0
+
+
+@dataclass
+class Snapshot:
+    """What the telemetry builders need, gathered by the app each cycle."""
+
+    own: OwnShip | None = None
+    cycle: CycleOutput | None = None
+    esc_status: dict[int, EscStatusSample] = field(default_factory=dict)

@@ -17,7 +17,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.allocation import Allocation, Allocator
-from autopilot.control import Controller, ControlParams, Demand
+from autopilot.control import Controller, ControlParams, Demand, wrap
 from autopilot.guidance import GuidanceParams, TrackGuidance
 from autopilot.modes import MODES, Mode
 from autopilot.setpoint import Setpoint, SetpointError, from_mavlink, velocity_setpoint
@@ -82,6 +82,25 @@ class PilotInput:
     r: float  # -1..1 yaw right
 
 
+def command_long_from_int(m: mavlink.MAVLink_command_int_message) -> mavlink.MAVLink_command_long_message:
+    """COMMAND_INT carries the same commands with x, y as integers (degE7 or local)."""
+    out = mavlink.MAVLink_command_long_message(
+        m.target_system,
+        m.target_component,
+        m.command,
+        0,
+        m.param1,
+        m.param2,
+        m.param3,
+        m.param4,
+        float(m.x),
+        float(m.y),
+        m.z,
+    )
+    out._header = m._header  # keep the sender's ids for the acknowledgement
+    return out
+
+
 class VehicleCore:
     """Mode logic and the control cycle; see module docstring."""
 
@@ -97,12 +116,62 @@ class VehicleCore:
         self.hold: HoldTarget | None = None
         self.pilot: PilotInput | None = None
         self.cruise_speed_mps = params.guidance.cruise_speed_mps
+        self._base_cruise_mps = params.guidance.cruise_speed_mps
+        self.start_index = 0
+        self.yaw_target_rad: float | None = None  # CONDITION_YAW in GUIDED
         self.own: OwnShip | None = None
         self.events: list[tuple[int, str]] = []  # (MAV_SEVERITY, text) for STATUSTEXT
         self.reached: list[int] = []
         self.rejected: Counter[str] = Counter()
         self.last_stamp_s: float | None = None
         self._guided_holding = False
+
+    # ---- configuration and mission --------------------------------------------------------------
+    def apply_params(self, params: CoreParams) -> None:
+        """New gains and limits (a PARAM_SET); controller state and the track progress are kept."""
+        self.params = params
+        self.controller.params = params.control
+        if self.guidance is not None:
+            self.guidance.params = params.guidance
+        if self.cruise_speed_mps == self._base_cruise_mps:
+            self.cruise_speed_mps = params.guidance.cruise_speed_mps
+        self._base_cruise_mps = params.guidance.cruise_speed_mps
+        self.start_index = 0
+        self.yaw_target_rad: float | None = None  # CONDITION_YAW in GUIDED
+        self._base_cruise_mps = params.guidance.cruise_speed_mps
+
+    def set_track(self, points: list[tuple[float, float]]) -> None:
+        """A new preset track (a mission upload). In AUTO the vehicle starts it from where it is."""
+        self.track = list(points)
+        if self.mode == Mode.AUTO:
+            if self.track and self.own is not None:
+                self._start_track(0)
+            else:
+                self.guidance = None
+                self.hold = None
+
+    def set_current(self, index: int) -> bool:
+        """Steer to turn point ``index`` next (MISSION_SET_CURRENT)."""
+        if not 0 <= index < len(self.track):
+            return False
+        if self.mode == Mode.AUTO and self.own is not None:
+            self._start_track(index)
+        self.start_index = index
+        return True
+
+    def _start_track(self, index: int) -> None:
+        o = self.own
+        assert o is not None
+        self.guidance = TrackGuidance(self.track, (o.north_m, o.east_m), self.params.guidance, index=index)
+        if index > 0:
+            self.guidance.origin = self.track[index - 1]
+        self.reached = []
+
+    @property
+    def active_index(self) -> int | None:
+        if self.mode != Mode.AUTO or self.guidance is None or self.guidance.complete:
+            return None
+        return self.guidance.index
 
     # ---- events -------------------------------------------------------------------------------
     def _event(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
@@ -155,9 +224,9 @@ class VehicleCore:
         self.hold = HoldTarget(o.north_m, o.east_m, o.heading_rad) if o is not None else None
         self.external = None
         self._guided_holding = False
+        self.yaw_target_rad = None
         if mode == Mode.AUTO and o is not None:
-            self.guidance = TrackGuidance(self.track, (o.north_m, o.east_m), self.params.guidance)
-            self.reached = []
+            self._start_track(self.start_index)
         self._event(f"Mode {mode.name}")
         return mavlink.MAV_RESULT_ACCEPTED, ""
 
@@ -172,6 +241,9 @@ class VehicleCore:
     def handle(self, msg: mavlink.MAVLink_message, now_s: float) -> list[mavlink.MAVLink_message]:
         """Act on one received message; return the replies to send."""
         kind = msg.get_type()
+        if kind == "COMMAND_INT":
+            msg = command_long_from_int(msg)
+            kind = "COMMAND_LONG"
         if kind == "COMMAND_LONG":
             if not self._for_us(msg):
                 return []
@@ -246,6 +318,33 @@ class VehicleCore:
                 result, reason = mavlink.MAV_RESULT_DENIED, "Speed out of range"
             else:
                 self.cruise_speed_mps = float(speed)
+                result = mavlink.MAV_RESULT_ACCEPTED
+        elif cmd == mavlink.MAV_CMD_MISSION_START:
+            first = int(params[0]) if math.isfinite(params[0]) else -1
+            if not self.track:
+                result, reason = mavlink.MAV_RESULT_DENIED, "Mission start: no mission"
+            elif first not in (0, 1) and not self.set_current(first - 1):
+                result, reason = mavlink.MAV_RESULT_DENIED, f"Mission start: no item {first}"
+            else:
+                if first in (0, 1):
+                    self.start_index = 0
+                result, reason = self.set_mode(Mode.AUTO)
+                if result == mavlink.MAV_RESULT_ACCEPTED and self.own is not None:
+                    self._start_track(self.start_index)
+        elif cmd == mavlink.MAV_CMD_CONDITION_YAW:
+            angle, relative = params[0], params[3]
+            if not math.isfinite(angle) or not 0 <= angle <= 360 or self.own is None:
+                result, reason = mavlink.MAV_RESULT_DENIED, "Condition yaw: bad angle"
+            elif self.mode != Mode.GUIDED:
+                result, reason = mavlink.MAV_RESULT_TEMPORARILY_REJECTED, "Condition yaw: GUIDED only"
+            else:
+                direction = -1.0 if params[2] < 0 else 1.0
+                base = self.own.heading_rad if relative else 0.0
+                self.yaw_target_rad = wrap(
+                    base + direction * math.radians(angle) if relative else math.radians(angle)
+                )
+                if self.hold is not None:
+                    self.hold.heading_rad = self.yaw_target_rad
                 result = mavlink.MAV_RESULT_ACCEPTED
         else:
             result, reason = mavlink.MAV_RESULT_UNSUPPORTED, f"Command {cmd} unsupported"
@@ -334,6 +433,12 @@ class VehicleCore:
             else:
                 setpoint = sp
                 demand = self._setpoint_demand(sp, own)
+                if (
+                    demand.heading_rad is None
+                    and demand.yaw_rate_radps is None
+                    and self.yaw_target_rad is not None
+                ):
+                    demand = Demand(demand.surge_mps, demand.sway_mps, self.yaw_target_rad)
         elif self.mode == Mode.POSHOLD:
             demand = self._hold_demand(own)
         elif self.mode == Mode.STABILIZE:

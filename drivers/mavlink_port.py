@@ -1,17 +1,24 @@
-"""MAVLink 2 endpoints on sockets, in pymavlink's connection-string convention, never blocking.
+"""MAVLink 2 endpoints in pymavlink's connection-string convention, never blocking.
 
-``udpin:HOST:PORT`` binds and answers whoever sent to it; ``udpout:HOST:PORT`` sends to a fixed peer
-(QGroundControl listens on ``udpout:127.0.0.1:14550``). The codec is pymavlink's generated
-``ardupilotmega`` dialect used directly, so no ``mavutil`` globals or environment-selected dialects
-reach the vehicle process.
+- ``udpin:HOST:PORT``  bind and answer whoever sent to it;
+- ``udpout:HOST:PORT`` send to a fixed peer (QGroundControl listens on ``udpout:127.0.0.1:14550``);
+- ``tcpin:HOST:PORT``  a TCP server, every client its own stream;
+- ``serial:DEVICE[:BAUD]`` or ``DEVICE[,BAUD]`` (e.g. ``/dev/ttyUSB0,57600``) a serial line (pyserial).
+
+The codec is pymavlink's generated ``ardupilotmega`` dialect used directly, so no ``mavutil``
+globals or environment-selected dialects reach the vehicle process. Every endpoint returns what it
+received as ``(message, channel)`` pairs, where ``channel`` names the peer it came from, so the router
+can forward to the other peers without echoing back.
 """
 
 from __future__ import annotations
 
 import logging
+import os
 import socket
 from collections import Counter
 from dataclasses import dataclass, field
+from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -28,86 +35,276 @@ def make_codec(system_id: int, component_id: int) -> mavlink.MAVLink:
 
 
 @dataclass
-class MavlinkPort:
-    """One UDP endpoint. ``poll()`` returns decoded messages; ``send()`` packs with our ids."""
+class Endpoint:
+    """Base: a place MAVLink bytes come from and go to. Subclasses implement ``_read`` and ``_write``."""
 
     spec: str
-    system_id: int = 1
-    component_id: int = 1
     dropped: Counter[str] = field(default_factory=Counter)
     received: int = 0
-    sent: int = 0
+    sent_bytes: int = 0
+    _codecs: dict[Any, mavlink.MAVLink] = field(default_factory=dict)
+
+    # A datagram carries whole packets: bytes left over at its end are a truncated packet, and must
+    # not swallow the next datagram's packets. Streams (TCP, serial) keep their partial packets.
+    datagrams = False
+
+    def _parse(self, peer: Any, data: bytes) -> list[mavlink.MAVLink_message]:
+        codec = self._codecs.get(peer)
+        if codec is None:
+            codec = self._codecs[peer] = make_codec(0, 0)
+        try:
+            msgs = codec.parse_buffer(data) or []
+        except Exception as err:  # pymavlink raises assorted errors on hostile input
+            self.dropped["decode_error"] += 1
+            log.debug("MAVLink decode on %s: %s", self.spec, err)
+            self._codecs[peer] = make_codec(0, 0)
+            return []
+        if self.datagrams and codec.buf_len() > 0:
+            self.dropped["truncated"] += 1
+            self._codecs[peer] = make_codec(0, 0)
+        out = []
+        for m in msgs:
+            if m.get_type() == "BAD_DATA":
+                self.dropped["bad_data"] += 1
+                continue
+            self.received += 1
+            out.append(m)
+        return out
+
+    def poll(self) -> list[tuple[mavlink.MAVLink_message, Any]]:
+        out = []
+        for peer, data in self._read():
+            out += [(m, (self.spec, peer)) for m in self._parse(peer, data)]
+        return out
+
+    def write(self, data: bytes, exclude: Any = None) -> None:
+        """Send packed bytes to every peer of this endpoint except ``exclude`` (a channel from poll)."""
+        self._write(data, exclude[1] if exclude is not None and exclude[0] == self.spec else _NOBODY)
+
+    def write_to(self, data: bytes, peer: Any) -> None:
+        """Send packed bytes to one peer of this endpoint."""
+        self._write_one(data, peer)
+
+    def _read(self) -> list[tuple[Any, bytes]]:
+        raise NotImplementedError
+
+    def _write_one(self, data: bytes, peer: Any) -> None:
+        raise NotImplementedError
+
+    def _write(self, data: bytes, exclude_peer: Any) -> None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+
+_NOBODY = object()
+
+
+@dataclass
+class UdpEndpoint(Endpoint):
+    datagrams = True
+    listen: bool = False
+    host: str = "127.0.0.1"
+    port: int = 14550
+    peers: list[tuple[str, int]] = field(default_factory=list)
     _sock: socket.socket = field(init=False)
-    _peers: list[tuple[str, int]] = field(default_factory=list)
-    _codec: mavlink.MAVLink = field(init=False)
 
     def __post_init__(self) -> None:
-        kind, _, rest = self.spec.partition(":")
-        if kind not in ("udpin", "udpout"):
-            raise ConfigError(f"MAVLink endpoint {self.spec!r}: only udpin: and udpout: are supported")
-        host, port = parse_host_port(rest, f"MAVLink endpoint {self.spec!r}")
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.setblocking(False)
         try:
-            if kind == "udpin":
+            if self.listen:
                 sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-                sock.bind((host, port))
+                sock.bind((self.host, self.port))
             else:
-                self._peers.append((host, port))
+                self.peers.append((self.host, self.port))
         except OSError as err:
             sock.close()
             raise DriverError(f"MAVLink endpoint {self.spec}: {err}") from err
         self._sock = sock
-        self._codec = make_codec(self.system_id, self.component_id)
 
     @property
     def address(self) -> tuple[str, int]:
         return self._sock.getsockname()
 
-    def poll(self, max_datagrams: int = 1000) -> list[mavlink.MAVLink_message]:
-        out: list[mavlink.MAVLink_message] = []
-        for _ in range(max_datagrams):
+    def _read(self) -> list[tuple[Any, bytes]]:
+        out = []
+        for _ in range(1000):
             try:
                 data, addr = self._sock.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
                 break
-            except OSError as err:  # e.g. ECONNREFUSED from an earlier send to a closed peer
+            except OSError as err:  # e.g. ECONNREFUSED after a send to a closed peer
                 self.dropped["socket_error"] += 1
-                log.debug("MAVLink receive: %s", err)
+                log.debug("MAVLink receive on %s: %s", self.spec, err)
                 continue
-            if addr not in self._peers:
-                self._peers.append(addr)
-            try:
-                msgs = self._codec.parse_buffer(data) or []
-            except Exception as err:  # pymavlink raises assorted errors on hostile input
-                self.dropped["decode_error"] += 1
-                log.debug("MAVLink decode: %s", err)
-                self._codec = make_codec(self.system_id, self.component_id)
-                continue
-            for m in msgs:
-                if m.get_type() == "BAD_DATA":
-                    self.dropped["bad_data"] += 1
-                    continue
-                self.received += 1
-                out.append(m)
+            if addr not in self.peers:
+                self.peers.append(addr)
+            out.append((addr, data))
         return out
 
-    def send(self, msg: mavlink.MAVLink_message) -> None:
-        if not self._peers:
-            return
-        try:
-            data = msg.pack(self._codec)
-        except Exception as err:
-            self.dropped["encode_error"] += 1
-            log.warning("cannot pack %s: %s", msg.get_type(), err)
-            return
-        self._codec.seq = (self._codec.seq + 1) % 256
-        for peer in self._peers:
+    def _write(self, data: bytes, exclude_peer: Any) -> None:
+        for peer in self.peers:
+            if peer == exclude_peer:
+                continue
             try:
                 self._sock.sendto(data, peer)
-                self.sent += 1
+                self.sent_bytes += len(data)
             except OSError:
                 self.dropped["send_error"] += 1
 
+    def _write_one(self, data: bytes, peer: Any) -> None:
+        try:
+            self._sock.sendto(data, peer)
+            self.sent_bytes += len(data)
+        except OSError:
+            self.dropped["send_error"] += 1
+
     def close(self) -> None:
         self._sock.close()
+
+
+@dataclass
+class TcpServerEndpoint(Endpoint):
+    host: str = "127.0.0.1"
+    port: int = 5760
+    clients: dict[int, socket.socket] = field(default_factory=dict)
+    _listener: socket.socket = field(init=False)
+
+    def __post_init__(self) -> None:
+        s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((self.host, self.port))
+            s.listen(8)
+        except OSError as err:
+            s.close()
+            raise DriverError(f"MAVLink endpoint {self.spec}: {err}") from err
+        s.setblocking(False)
+        self._listener = s
+
+    @property
+    def address(self) -> tuple[str, int]:
+        return self._listener.getsockname()
+
+    def _drop_client(self, fd: int) -> None:
+        sock = self.clients.pop(fd, None)
+        if sock is not None:
+            sock.close()
+        self._codecs.pop(fd, None)
+
+    def _read(self) -> list[tuple[Any, bytes]]:
+        while True:
+            try:
+                conn, _ = self._listener.accept()
+            except BlockingIOError:
+                break
+            conn.setblocking(False)
+            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self.clients[conn.fileno()] = conn
+        out = []
+        for fd, conn in list(self.clients.items()):
+            while True:
+                try:
+                    data = conn.recv(65536)
+                except BlockingIOError:
+                    break
+                except OSError:
+                    self._drop_client(fd)
+                    break
+                if not data:
+                    self._drop_client(fd)
+                    break
+                out.append((fd, data))
+        return out
+
+    def _write(self, data: bytes, exclude_peer: Any) -> None:
+        for fd, conn in list(self.clients.items()):
+            if fd == exclude_peer:
+                continue
+            try:
+                conn.send(data)
+                self.sent_bytes += len(data)
+            except BlockingIOError:
+                self.dropped["send_backlog"] += 1  # a slow client loses telemetry, not the loop
+            except OSError:
+                self._drop_client(fd)
+
+    def _write_one(self, data: bytes, peer: Any) -> None:
+        conn = self.clients.get(peer)
+        if conn is None:
+            return
+        try:
+            conn.send(data)
+            self.sent_bytes += len(data)
+        except BlockingIOError:
+            self.dropped["send_backlog"] += 1
+        except OSError:
+            self._drop_client(peer)
+
+    def close(self) -> None:
+        for fd in list(self.clients):
+            self._drop_client(fd)
+        self._listener.close()
+
+
+@dataclass
+class SerialEndpoint(Endpoint):
+    device: str = ""
+    baud: int = 57600
+    _port: Any = field(init=False)
+
+    def __post_init__(self) -> None:
+        try:
+            import serial
+        except ImportError as err:
+            raise DriverError("serial endpoints need pyserial") from err
+        try:
+            self._port = serial.Serial(self.device, self.baud, timeout=0, write_timeout=0)
+        except (serial.SerialException, OSError, ValueError) as err:
+            raise DriverError(f"MAVLink endpoint {self.spec}: {err}") from err
+
+    def _read(self) -> list[tuple[Any, bytes]]:
+        try:
+            data = self._port.read(4096)
+        except OSError as err:
+            self.dropped["serial_error"] += 1
+            log.debug("serial read: %s", err)
+            return []
+        return [(self.device, bytes(data))] if data else []
+
+    def _write(self, data: bytes, exclude_peer: Any) -> None:
+        if exclude_peer == self.device:
+            return
+        try:
+            self._port.write(data)
+            self.sent_bytes += len(data)
+        except Exception:  # pyserial's write timeout and OS errors: telemetry is best effort
+            self.dropped["send_error"] += 1
+
+    def _write_one(self, data: bytes, peer: Any) -> None:
+        self._write(data, _NOBODY)
+
+    def close(self) -> None:
+        self._port.close()
+
+
+def open_endpoint(spec: str) -> Endpoint:
+    """An endpoint from a pymavlink-style connection string."""
+    kind, sep, rest = spec.partition(":")
+    if kind in ("udpin", "udpout", "udp"):
+        host, port = parse_host_port(rest, f"MAVLink endpoint {spec!r}")
+        return UdpEndpoint(spec, listen=kind != "udpout", host=host, port=port)
+    if kind == "tcpin":
+        host, port = parse_host_port(rest, f"MAVLink endpoint {spec!r}")
+        return TcpServerEndpoint(spec, host=host, port=port)
+    if kind == "serial" or spec.startswith("/dev/") or (not sep and os.path.exists(spec.split(",")[0])):
+        target = rest if kind == "serial" else spec
+        device, _, baud = target.replace(",", ":").partition(":")
+        if not device or (baud and not baud.isdigit()):
+            raise ConfigError(f"MAVLink endpoint {spec!r}: expected serial:DEVICE[:BAUD] or DEVICE[,BAUD]")
+        return SerialEndpoint(spec, device=device, baud=int(baud) if baud else 57600)
+    raise ConfigError(
+        f"MAVLink endpoint {spec!r}: expected udpin:, udpout:, tcpin:, serial: or a device path"
+    )

@@ -70,7 +70,8 @@ def _cmd_autopilot(args: argparse.Namespace) -> int:
     track = list(Scenario.load(args.track_from).track.points) if args.track_from else None
     config = with_overrides(config, mavlink=args.mavlink or None, dvl=args.dvl, track=track)
     can = CanSpec.parse(args.can) if args.can else None
-    app = build_autopilot(config, can)
+    state = Path(args.state_dir) if args.state_dir else None
+    app = build_autopilot(config, can, state_dir=state, track_forced=track is not None)
     stop = _StopFlag()
     log.info("autopilot on %s, MAVLink %s", can or config.can.bus, ", ".join(config.mavlink.endpoints))
     try:
@@ -122,7 +123,12 @@ def parser() -> argparse.ArgumentParser:
     a.add_argument("--can", help="INTERFACE:CHANNEL, overrides the config")
     a.add_argument("--mavlink", action="append", help="MAVLink endpoint (udpin:HOST:PORT, udpout:HOST:PORT)")
     a.add_argument("--dvl", help="HOST:PORT of the DVL, overrides the config")
-    a.add_argument("--track-from", help="take the preset track from this scenario file")
+    a.add_argument(
+        "--track-from", help="take the preset track from this scenario file (replaces the stored mission)"
+    )
+    a.add_argument(
+        "--state-dir", help="mission, parameters and .tlog directory (overrides storage.state_dir)"
+    )
     a.set_defaults(func=_cmd_autopilot)
 
     d = sub.add_parser("demo", help="SITL and autopilot in one process, lockstep, with summary and plots")

@@ -12,6 +12,7 @@ import json
 import logging
 import math
 import os
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,11 +45,14 @@ class InProcessLoop:
 
     scenario: Scenario
     config: AutopilotConfig
+    mavlink: list[str] = field(default_factory=list)  # endpoints, e.g. for a ground station in a test
+    state_dir: Path | None = None  # persistent state; a temporary directory when None
     runner: SitlRunner = field(init=False)
     app: AutopilotApp = field(init=False)
     truth: list[dict[str, Any]] = field(default_factory=list)
     cycles: list[CycleOutput] = field(default_factory=list)
     channel: str = field(init=False)
+    state: tempfile.TemporaryDirectory[str] = field(init=False)
 
     def __post_init__(self) -> None:
         # python-can's virtual channels are process-wide: a fresh name per loop keeps loops apart.
@@ -57,11 +61,13 @@ class InProcessLoop:
         self.runner = build_sitl(self.scenario, can, dvl_port=0)
         cfg = with_overrides(
             self.config,
-            mavlink=[],
+            mavlink=list(self.mavlink),
             dvl=f"127.0.0.1:{self.runner.dvl.port}",
             track=list(self.scenario.track.points),
         )
-        self.app = build_autopilot(cfg, can)
+        self.state = tempfile.TemporaryDirectory(prefix="ukwial-demo-")
+        state = self.state_dir or Path(self.state.name)
+        self.app = build_autopilot(cfg, can, state_dir=state, track_forced=bool(self.scenario.track.points))
         self.app.on_cycle = self.cycles.append
 
     def tick(self) -> None:
@@ -95,6 +101,7 @@ class InProcessLoop:
     def close(self) -> None:
         self.runner.close()
         self.app.close()
+        self.state.cleanup()
 
 
 def summarise(loop: InProcessLoop, wall_s: float) -> dict[str, Any]:

@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 from pathlib import Path
 
 from autopilot.app import AutopilotApp
 from autopilot.config import AutopilotConfig
+from autopilot.link import Router
 from drivers.canbus import DroneCANPort, open_bus
 from drivers.config import CanSpec, parse_host_port
 from drivers.dvl import DvlClient
-from drivers.mavlink_port import MavlinkPort
+from drivers.mavlink_port import open_endpoint
+from drivers.tlog import TlogWriter
 from sitl.devices import DvlServer
 from sitl.model import VehicleModel
 from sitl.scenario import Scenario
@@ -38,15 +41,26 @@ def build_sitl(
     return SitlRunner(sim, port, dvl, open_truth_log(truth_log))
 
 
-def build_autopilot(config: AutopilotConfig, can: CanSpec | None = None) -> AutopilotApp:
+def build_autopilot(
+    config: AutopilotConfig,
+    can: CanSpec | None = None,
+    *,
+    state_dir: Path | None = None,
+    track_forced: bool = False,
+) -> AutopilotApp:
+    """The autopilot from its config. ``state_dir`` (mission, parameters, .tlog) defaults to the config's."""
     can = can or CanSpec.parse(config.can.bus)
     host, port = parse_host_port(config.dvl.address, "dvl.address")
+    state = Path(os.path.expanduser(config.storage.state_dir)) if state_dir is None else state_dir
+    state.mkdir(parents=True, exist_ok=True)
+    endpoints = [open_endpoint(e) for e in config.mavlink.endpoints]
+    m = config.mavlink
+    tlog = (
+        TlogWriter(state / "logs" / "ukwial.tlog", int(m.tlog_max_mb * 1e6), m.tlog_keep) if m.tlog else None
+    )
+    router = Router(endpoints, config.vehicle.system_id, config.vehicle.component_id, tlog)
     port_can = DroneCANPort(open_bus(can), config.vehicle.node_id)
-    links = [
-        MavlinkPort(e, config.vehicle.system_id, config.vehicle.component_id)
-        for e in config.mavlink.endpoints
-    ]
-    return AutopilotApp(config, port_can, DvlClient(host, port), links)
+    return AutopilotApp(config, port_can, DvlClient(host, port), router, state, track_forced=track_forced)
 
 
 def with_overrides(

@@ -32,6 +32,7 @@ class Stack:
     lockstep: bool
     scenario: Path
     config: Path = ROOT / "deploy" / "vehicle.toml"
+    track_from_scenario: bool = True
     sitl: subprocess.Popen[bytes] | None = None
     autopilot: subprocess.Popen[bytes] | None = None
     gcs: GroundStation | None = None

@@ -1,0 +1,163 @@
+"""The MAVLink link at the edge: several endpoints, routing between them, a .tlog, and stream rates.
+
+Routing follows ArduPilot's rule: a message addressed to another system (or broadcast) is forwarded
+unchanged to every other endpoint and peer, so a ground station on one link sees what a companion
+computer sends on another; messages for us are returned to the vehicle. Our own messages are packed
+once and written to every endpoint (or only to the peer a reply is for).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from drivers.mavlink_port import Endpoint, make_codec
+from drivers.tlog import TlogWriter
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Router:
+    endpoints: list[Endpoint]
+    system_id: int
+    component_id: int
+    tlog: TlogWriter | None = None
+    forwarded: int = 0
+    dropped: Counter[str] = field(default_factory=Counter)
+    _codec: mavlink.MAVLink = field(init=False)
+
+    def __post_init__(self) -> None:
+        self._codec = make_codec(self.system_id, self.component_id)
+
+    def poll(self) -> list[tuple[Any, Any]]:
+        """Messages for this vehicle, with the channel each came from; forwards the rest."""
+        mine = []
+        for ep in self.endpoints:
+            for msg, channel in ep.poll():
+                raw = msg.get_msgbuf()
+                if self.tlog is not None:
+                    self.tlog.write(bytes(raw))
+                if msg.get_srcSystem() == self.system_id and msg.get_srcComponent() == self.component_id:
+                    self.dropped["own_id"] += 1  # a loop, or someone using our identity
+                    continue
+                target = getattr(msg, "target_system", 0)
+                if target != self.system_id:
+                    self._forward(bytes(raw), channel)
+                if target in (0, self.system_id):
+                    mine.append((msg, channel))
+                else:
+                    self.dropped["other_target"] += 1
+        return mine
+
+    def _forward(self, raw: bytes, channel: Any) -> None:
+        for ep in self.endpoints:
+            ep.write(raw, exclude=channel)
+        self.forwarded += 1
+
+    def send(self, msg: mavlink.MAVLink_message, to: Any = None) -> None:
+        """Pack with our ids; to every endpoint, or only to channel ``to``."""
+        try:
+            data = msg.pack(self._codec)
+        except Exception as err:  # a field out of its wire range is our bug, not a reason to stop
+            self.dropped["encode_error"] += 1
+            log.warning("cannot pack %s: %s", msg.get_type(), err)
+            return
+        self._codec.seq = (self._codec.seq + 1) % 256
+        if self.tlog is not None:
+            self.tlog.write(data)
+        if to is None:
+            for ep in self.endpoints:
+                ep.write(data)
+        else:
+            for ep in self.endpoints:
+                if ep.spec == to[0]:
+                    ep.write_to(data, to[1])
+
+    def close(self) -> None:
+        for ep in self.endpoints:
+            ep.close()
+        if self.tlog is not None:
+            self.tlog.close()
+
+
+# MAV_DATA_STREAM groups as ArduPilot maps them (GCS_MAVLink's stream tables), for REQUEST_DATA_STREAM.
+DATA_STREAMS: dict[int, tuple[str, ...]] = {
+    mavlink.MAV_DATA_STREAM_EXTENDED_STATUS: (
+        "SYS_STATUS",
+        "NAV_CONTROLLER_OUTPUT",
+        "MISSION_CURRENT",
+        "POSITION_TARGET_LOCAL_NED",
+    ),
+    mavlink.MAV_DATA_STREAM_POSITION: ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED"),
+    mavlink.MAV_DATA_STREAM_RC_CHANNELS: ("SERVO_OUTPUT_RAW",),
+    mavlink.MAV_DATA_STREAM_EXTRA1: ("ATTITUDE",),
+    mavlink.MAV_DATA_STREAM_EXTRA2: ("VFR_HUD",),
+    mavlink.MAV_DATA_STREAM_EXTRA3: ("ESC_TELEMETRY_1_TO_4", "ESC_TELEMETRY_5_TO_8"),
+}
+DATA_STREAMS[mavlink.MAV_DATA_STREAM_ALL] = tuple(n for g in DATA_STREAMS.values() for n in g)
+
+DEFAULT_RATES_HZ: dict[str, float] = {
+    "HEARTBEAT": 1.0,
+    "SYS_STATUS": 1.0,
+    "ATTITUDE": 10.0,
+    "LOCAL_POSITION_NED": 5.0,
+    "GLOBAL_POSITION_INT": 5.0,
+    "VFR_HUD": 4.0,
+    "NAV_CONTROLLER_OUTPUT": 2.0,
+    "POSITION_TARGET_LOCAL_NED": 4.0,
+    "SERVO_OUTPUT_RAW": 2.0,
+    "ESC_TELEMETRY_1_TO_4": 2.0,
+    "ESC_TELEMETRY_5_TO_8": 2.0,
+    "MISSION_CURRENT": 1.0,
+    "HOME_POSITION": 0.2,
+}
+
+
+def message_name(msg_id: int) -> str | None:
+    cls = mavlink.mavlink_map.get(int(msg_id))
+    return None if cls is None else cls.msgname  # type: ignore[no-any-return]
+
+
+def message_id(name: str) -> int:
+    return int(getattr(mavlink, f"MAVLINK_MSG_ID_{name}"))
+
+
+@dataclass
+class StreamScheduler:
+    """Per-message intervals; ``due(now)`` gives the names to send now."""
+
+    rates_hz: dict[str, float]
+    defaults_hz: dict[str, float] = field(default_factory=dict)
+    _next: dict[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.defaults_hz = dict(self.rates_hz)
+
+    def set_rate(self, name: str, rate_hz: float) -> None:
+        if rate_hz <= 0:
+            self.rates_hz.pop(name, None)
+        else:
+            self.rates_hz[name] = rate_hz
+        self._next.pop(name, None)
+
+    def reset(self, name: str) -> None:
+        self.set_rate(name, self.defaults_hz.get(name, 0.0))
+
+    def interval_us(self, name: str) -> int:
+        rate = self.rates_hz.get(name, 0.0)
+        return -1 if rate <= 0 else round(1e6 / rate)
+
+    def due(self, now_s: float) -> list[str]:
+        out = []
+        for name, rate in self.rates_hz.items():
+            t = self._next.get(name, 0.0)
+            if now_s >= t:
+                out.append(name)
+                # Catch up by whole periods, never in a burst after a stall.
+                self._next[name] = max(t + 1.0 / rate, now_s)
+        return out
