@@ -38,6 +38,7 @@ AHRS_DTID = data_type_id(dronecan.uavcan.equipment.ahrs.Solution)
 ESC_STATUS_DTID = data_type_id(dronecan.uavcan.equipment.esc.Status)
 NODE_STATUS_DTID = data_type_id(dronecan.uavcan.protocol.NodeStatus)
 LINK_COMMANDS = (
+    mavlink.MAV_CMD_GET_HOME_POSITION,
     mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
     mavlink.MAV_CMD_REQUEST_MESSAGE,
     mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
@@ -202,6 +203,9 @@ class AutopilotApp:
                 if kind.startswith("MISSION_"):
                     for reply, peer in self.missions.handle(msg, channel, now):
                         self.router.send(reply, to=peer)
+                        if kind == "MISSION_SET_CURRENT" and reply.get_type() == "MISSION_CURRENT":
+                            # Every stored item past home is a NAV_WAYPOINT: item k is turn point k - 1.
+                            self.core.set_current(int(reply.seq) - 1)
                     self._mission_changed()
                 elif kind.startswith("PARAM_"):
                     self._param(msg, channel)

@@ -121,9 +121,12 @@ class MissionError(ValueError):
 
 
 def validate(item: MissionItem) -> None:
-    values = (item.param1, item.param2, item.param3, item.param4, item.z)
-    if not all(math.isfinite(v) for v in values):
-        raise MissionError(mavlink.MAV_MISSION_INVALID, f"item {item.seq}: non-finite parameter")
+    # NaN in param1-4 means "use the default / keep the current value" (the mission protocol's rule;
+    # MAVSDK sends it for an unset yaw). Infinities, and a non-finite position, are errors.
+    if any(math.isinf(v) for v in (item.param1, item.param2, item.param3, item.param4)):
+        raise MissionError(mavlink.MAV_MISSION_INVALID, f"item {item.seq}: infinite parameter")
+    if not math.isfinite(item.z):
+        raise MissionError(mavlink.MAV_MISSION_INVALID_PARAM7, f"item {item.seq}: non-finite z")
     if item.frame not in GLOBAL_FRAMES + LOCAL_FRAMES:
         raise MissionError(mavlink.MAV_MISSION_UNSUPPORTED_FRAME, f"item {item.seq}: frame {item.frame}")
     if item.command not in SUPPORTED_COMMANDS:

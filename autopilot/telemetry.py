@@ -72,6 +72,9 @@ def sys_status(h: Health, load_fraction: float) -> mavlink.MAVLink_sys_status_me
     for bit, ok in sensors.items():
         present |= bit
         healthy |= bit if ok else 0
+    # No geofence here, and so no breach: like ArduPilot, report the fence bit healthy (ground
+    # stations such as MAVProxy announce a "fence breach" otherwise).
+    healthy |= S.MAV_SYS_STATUS_GEOFENCE
     enabled = present if h.armed else present & ~S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
     return mavlink.MAVLink_sys_status_message(
         present, enabled, healthy, min(1000, round(load_fraction * 1000)), 48000, -1, -1, 0, 0, 0, 0, 0, 0

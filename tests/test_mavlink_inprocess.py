@@ -367,3 +367,20 @@ def test_hostile_input_is_counted_and_changes_nothing(session):
     # Still serving: a good command works after all that.
     s.mark = len(s.gcs.seen)
     assert s.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == ACCEPTED
+
+
+def test_mission_set_current_jumps_ahead_in_auto(tmp_path):
+    s = Session(tmp_path)
+    try:
+        s.connect()
+        upload(s, [(20.0, 0.0), (40.0, 0.0), (40.0, 20.0)])
+        s.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        assert s.command(mavlink.MAV_CMD_DO_SET_MODE, 1, Mode.AUTO).result == ACCEPTED
+        s.run(3.0)
+        s.gcs.send(mavlink.MAVLink_mission_set_current_message(1, 1, 3))
+        assert s.until("MISSION_CURRENT", lambda m: m.seq == 3).seq == 3
+        s.until("MISSION_ITEM_REACHED", sim_s=120)
+        reached = [m.seq for m in s.gcs.seen if m.get_type() == "MISSION_ITEM_REACHED"]
+        assert reached[0] == 3
+    finally:
+        s.close()

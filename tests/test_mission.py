@@ -95,7 +95,8 @@ def test_out_of_order_item_is_re_requested():
     [
         ({"command": mavlink.MAV_CMD_NAV_LAND}, mavlink.MAV_MISSION_UNSUPPORTED),
         ({"frame": mavlink.MAV_FRAME_BODY_NED}, mavlink.MAV_MISSION_UNSUPPORTED_FRAME),
-        ({"param1": math.nan}, mavlink.MAV_MISSION_INVALID),
+        ({"param1": math.inf}, mavlink.MAV_MISSION_INVALID),
+        ({"z": math.nan}, mavlink.MAV_MISSION_INVALID_PARAM7),
         ({"x": 95 * 10**7}, mavlink.MAV_MISSION_INVALID_PARAM5_X),
     ],
 )

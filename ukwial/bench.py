@@ -160,3 +160,90 @@ def run_loop_bench(out: Path, *, can: str | None, duration_s: float) -> dict[str
         f"p50 {lat.get('p50_ms')} ms, p99 {lat.get('p99_ms')} ms over {lat['samples']} cycles"
     )
     return result
+
+
+def run_mavlink_bench(out: Path, *, rates_hz: tuple[float, ...], seconds: float) -> dict[str, Any]:
+    """MAVLink messages per second handled while the control loop keeps its rate.
+
+    Real-time clock: the SITL steps on the wall clock in a thread (python-can ``virtual`` bus, DVL on
+    loopback TCP) while the autopilot runs its loop; a separate process offers PARAM_REQUEST_READ at a
+    fixed rate on ``udpin:127.0.0.1`` and counts the PARAM_VALUE answers. For each offered rate:
+    requests answered per second, control cycles per second (the AHRS gives 50) and the p99 interval
+    between cycles.
+    """
+    import subprocess
+    import sys
+    import threading
+
+    from drivers.config import CanSpec
+    from ukwial.runtime import build_autopilot, build_sitl, with_overrides
+    from ukwial.stack import free_port
+
+    out.mkdir(parents=True, exist_ok=True)
+    scenario = Scenario.load(packaged_scenario("box"))
+    can = CanSpec("virtual", f"ukwial-bench-{os.getpid()}")
+    runner = build_sitl(scenario, can, dvl_port=0)
+    port = free_port()
+    config = with_overrides(
+        AutopilotConfig(),
+        mavlink=[f"udpin:127.0.0.1:{port}"],
+        dvl=f"127.0.0.1:{runner.dvl.port}",
+        track=list(scenario.track.points),
+    )
+    rows = []
+    stop = threading.Event()
+    with tempfile.TemporaryDirectory() as tmp:
+        app = build_autopilot(config, can, state_dir=Path(tmp), track_forced=True)
+        stamps: list[float] = []
+        app.on_cycle = lambda _c: stamps.append(time.monotonic())
+        sim = threading.Thread(target=runner.run, kwargs={"lockstep": False, "should_stop": stop.is_set})
+        sim.start()
+        try:
+            t_end = time.monotonic() + 3.0
+            while time.monotonic() < t_end:
+                app.spin_once(0.02)
+            from ukwial.demo import command
+
+            app.core.handle(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1), 0.0)
+            app.core.handle(command(mavlink.MAV_CMD_DO_SET_MODE, 1, Mode.AUTO), 0.0)
+            for rate in rates_hz:
+                proc = subprocess.Popen(
+                    [sys.executable, "-m", "ukwial.flood", str(port), str(rate), str(seconds)],
+                    stdout=subprocess.PIPE,
+                    text=True,
+                )
+                stamps.clear()
+                t0 = time.monotonic()
+                while proc.poll() is None:
+                    app.spin_once(0.02)
+                result = json.loads(proc.stdout.read() if proc.stdout else "{}")
+                window = [t for t in stamps if t0 + 2.0 <= t]  # after the flood's own start-up
+                gaps = np.diff(window) if len(window) > 2 else np.array([np.nan])
+                span = window[-1] - window[0] if len(window) > 2 else np.nan
+                row = {
+                    **{k: round(v, 1) for k, v in result.items()},
+                    "control_hz": round((len(window) - 1) / span, 2),
+                    "cycle_interval_p99_ms": round(float(np.percentile(gaps, 99)) * 1e3, 2),
+                }
+                rows.append(row)
+                print(
+                    f"offered {row['offered_hz']:>7.0f} msg/s: answered {row['answered_hz']:>7.1f} msg/s, "
+                    f"control {row['control_hz']:.1f} Hz, "
+                    f"cycle interval p99 {row['cycle_interval_p99_ms']} ms"
+                )
+        finally:
+            stop.set()
+            sim.join()
+            runner.close()
+            app.close()
+    keeps = [r for r in rows if r["control_hz"] >= 0.95 * scenario.sim.tick_hz]
+    result = {
+        "rows": rows,
+        "max_answered_hz_with_control_at_rate": max((r["answered_hz"] for r in keeps), default=0.0),
+        "control_rate_required_hz": 0.95 * scenario.sim.tick_hz,
+    }
+    (out / "mavlink.json").write_text(json.dumps(result, indent=2) + "\n")
+    print(
+        f"handled up to {result['max_answered_hz_with_control_at_rate']} msg/s with the control loop at rate"
+    )
+    return result

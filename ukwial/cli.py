@@ -95,6 +95,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "loop":
         run_loop_bench(Path(args.out), can=args.can, duration_s=args.duration)
         return 0
+    if args.what == "mavlink":
+        from ukwial.bench import run_mavlink_bench
+
+        rates = tuple(float(r) for r in args.rates.split(","))
+        run_mavlink_bench(Path(args.out), rates_hz=rates, seconds=args.seconds)
+        return 0
     raise UkwialError(f"unknown benchmark {args.what}")
 
 
@@ -137,10 +143,14 @@ def parser() -> argparse.ArgumentParser:
     d.set_defaults(func=_cmd_demo)
 
     b = sub.add_parser("bench", help="benchmarks")
-    b.add_argument("what", choices=["loop"])
+    b.add_argument("what", choices=["loop", "mavlink"])
     b.add_argument("--out", required=True)
     b.add_argument("--can", help="socketcan:vcan0 to measure over vcan0 (default: in-process virtual bus)")
-    b.add_argument("--duration", type=float, default=120.0, help="simulated seconds per measurement")
+    b.add_argument("--duration", type=float, default=120.0, help="loop: simulated seconds per measurement")
+    b.add_argument(
+        "--rates", default="0,1000,4000,8000,16000,32000", help="mavlink: offered msg/s, comma-separated"
+    )
+    b.add_argument("--seconds", type=float, default=6.0, help="mavlink: wall seconds per offered rate")
     b.set_defaults(func=_cmd_bench)
     return p
 

@@ -23,6 +23,7 @@ class GroundStation:
     sock: socket.socket = field(init=False)
     mav: mavlink.MAVLink = field(init=False)
     seen: list[Any] = field(default_factory=list)
+    _cursor: int = 0
 
     def __post_init__(self) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -54,21 +55,32 @@ class GroundStation:
         timeout_s: float,
         predicate: Callable[[Any], bool] = lambda m: True,
         poke: Callable[[], None] | None = None,
+        since: int | None = None,
     ) -> Any:
+        """The first matching message after the previous match (or after index ``since`` of ``seen``)."""
+        start = self._cursor if since is None else since
         deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            for m in self.drain():
+        while True:
+            for i in range(start, len(self.seen)):
+                m = self.seen[i]
                 if m.get_type() == kind and predicate(m):
+                    self._cursor = i + 1
                     return m
+            start = len(self.seen)
+            if time.monotonic() >= deadline:
+                break
             if poke is not None:
                 poke()
-            time.sleep(0.05)
+            time.sleep(0.02)
+            self.drain()
         raise TimeoutError(f"no {kind} within {timeout_s} s; saw {sorted({m.get_type() for m in self.seen})}")
 
     def command(self, cmd: int, *params: float, target_system: int = 1, timeout_s: float = 10.0) -> Any:
         p = (*params, 0, 0, 0, 0, 0, 0, 0)[:7]
+        self.drain()
+        mark = len(self.seen)
         self.send(mavlink.MAVLink_command_long_message(target_system, 1, cmd, 0, *p))
-        return self.wait_for("COMMAND_ACK", timeout_s, lambda m: m.command == cmd)
+        return self.wait_for("COMMAND_ACK", timeout_s, lambda m: m.command == cmd, since=mark)
 
     def connect(self, timeout_s: float = 60.0) -> Any:
         hb = mavlink.MAVLink_heartbeat_message(
@@ -78,3 +90,50 @@ class GroundStation:
 
     def close(self) -> None:
         self.sock.close()
+
+
+def upload_mission(gcs: GroundStation, items: list[Any], timeout_s: float = 30.0) -> int:
+    """The mission protocol from the ground station's side; returns the MISSION_ACK type."""
+    gcs.drain()
+    gcs.send(mavlink.MAVLink_mission_count_message(1, 1, len(items), mavlink.MAV_MISSION_TYPE_MISSION))
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        for m in gcs.drain():
+            kind = m.get_type()
+            if kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+                gcs.send(items[m.seq])
+            elif kind == "MISSION_ACK":
+                return int(m.type)
+        time.sleep(0.01)
+    raise TimeoutError("mission upload did not finish")
+
+
+def download_mission(gcs: GroundStation, timeout_s: float = 30.0) -> list[Any]:
+    gcs.drain()
+    gcs._cursor = len(gcs.seen)
+    gcs.send(mavlink.MAVLink_mission_request_list_message(1, 1, mavlink.MAV_MISSION_TYPE_MISSION))
+    count = gcs.wait_for("MISSION_COUNT", timeout_s).count
+    items = []
+    for seq in range(count):
+        gcs.send(mavlink.MAVLink_mission_request_int_message(1, 1, seq, mavlink.MAV_MISSION_TYPE_MISSION))
+        items.append(gcs.wait_for("MISSION_ITEM_INT", timeout_s, lambda m, s=seq: m.seq == s))
+    gcs.send(
+        mavlink.MAVLink_mission_ack_message(
+            1, 1, mavlink.MAV_MISSION_ACCEPTED, mavlink.MAV_MISSION_TYPE_MISSION
+        )
+    )
+    return items
+
+
+def param_set(gcs: GroundStation, name: str, value: float, timeout_s: float = 10.0) -> float:
+    gcs.drain()
+    gcs._cursor = len(gcs.seen)
+    gcs.send(mavlink.MAVLink_param_set_message(1, 1, name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32))
+    return float(gcs.wait_for("PARAM_VALUE", timeout_s, lambda m: m.param_id == name).param_value)
+
+
+def param_get(gcs: GroundStation, name: str, timeout_s: float = 10.0) -> float:
+    gcs.drain()
+    gcs._cursor = len(gcs.seen)
+    gcs.send(mavlink.MAVLink_param_request_read_message(1, 1, name.encode(), -1))
+    return float(gcs.wait_for("PARAM_VALUE", timeout_s, lambda m: m.param_id == name).param_value)

@@ -15,6 +15,7 @@ from autopilot.setpoint import velocity_setpoint
 from drivers.canbus import DroneCANPort, data_type_id
 from sitl.metrics import step_response, track_figures, unwrap_deg
 from sitl.scenario import Scenario
+from ukwial.stack import ROOT
 
 RAW = data_type_id(dronecan.uavcan.equipment.esc.RawCommand)
 STATUS = data_type_id(dronecan.uavcan.equipment.esc.Status)
@@ -43,8 +44,11 @@ def listen(seconds: float) -> list:
     return out
 
 
+SHORT = ROOT / "sitl" / "scenarios" / "short.toml"
+
+
 def test_auto_track_over_vcan0_lockstep(stack_factory):
-    stack = stack_factory(lockstep=True)
+    stack = stack_factory(lockstep=True, scenario=SHORT)
     gcs = stack.start()
     assert gcs.connect().type == mavlink.MAV_TYPE_SUBMARINE
     stack.wait_sim_time(3.0, 60)  # navigation converges on the first DVL reports
@@ -98,20 +102,17 @@ def test_command_rate_and_esc_timeout_when_the_autopilot_dies(stack_factory):
     assert any(abs(f) > 20.0 for sample in before for f in sample)  # they were working before
 
 
-def _guided_stack(stack_factory):
+def test_guided_heading_step_then_yaw_rate_then_timeout_hold(stack_factory):
     stack = stack_factory(lockstep=False)
     gcs = stack.start()
     stack.wait_sim_time(3.0, 60)
     arm_and_mode(gcs, Mode.GUIDED)
-    return stack, gcs
 
-
-def test_guided_heading_step(stack_factory):
-    stack, gcs = _guided_stack(stack_factory)
+    # 1. A 30 deg heading step at 0.5 m/s.
     t_step = stack.sim_time()
     start_heading = math.degrees(stack.truth()[-1]["own"]["heading_rad"])
     target = start_heading + 30.0
-    deadline = time.monotonic() + 25.0
+    deadline = time.monotonic() + 20.0
     while time.monotonic() < deadline:
         gcs.send(velocity_setpoint(surge_mps=0.5, heading_rad=math.radians(target)))
         time.sleep(0.25)
@@ -131,15 +132,15 @@ def test_guided_heading_step(stack_factory):
     assert r.settling_time_s < 15.0
     assert r.final_error_fraction < 0.05
 
-
-def test_guided_yaw_rate_then_timeout_hold(stack_factory):
-    stack, gcs = _guided_stack(stack_factory)
+    # 2. A yaw-rate setpoint of 5 deg/s.
     t0 = stack.sim_time()
     deadline = time.monotonic() + 15.0
     while time.monotonic() < deadline:
         gcs.send(velocity_setpoint(surge_mps=0.5, yaw_rate_radps=math.radians(5.0)))
         time.sleep(0.25)
     t_last = stack.sim_time()
+
+    # 3. Setpoints stop: after ArduSub's 3 s velocity timeout the vehicle holds position and heading.
     gcs.wait_for("STATUSTEXT", 10, lambda m: "timeout" in m.text)
     stack.wait_sim_time(t_last + 14.0, 60)
     truth = stack.truth()
