@@ -1,0 +1,320 @@
+"""Multi-contact tracking from range-bearing detections: one filterpy EKF per contact.
+
+Roles as in Stone Soup, composed in :meth:`Tracker.step`: predict (nearly-constant velocity,
+earth-fixed north/east), associate (chi-square gate, global nearest neighbour by
+``scipy.optimize.linear_sum_assignment``),
+update (EKF in Joseph form, as filterpy's ``ExtendedKalmanFilter.update`` computes it; then symmetrised
+and checked positive definite), initiate (a tentative track per unassociated detection), confirm
+(M of N) and delete (misses or covariance growth).
+
+Measurement: range and bearing relative to the vehicle's bow, taken from the own-ship pose at ping
+time, h(x) = (|p - p_own|, atan2(e - e_own, n - n_own) - psi_own). The heading's variance adds to the
+bearing's, since a heading error rotates every bearing alike.
+
+Why an EKF rather than a UKF: range-bearing at tens of metres with a 1-3 deg beam is mildly non-linear,
+the EKF reaches the Cramer-Rao bound there (``ukwial bench tracking``), and it costs a fraction of the
+UKF's sigma-point updates per scan.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+from scipy.optimize import linear_sum_assignment
+from scipy.stats import chi2
+
+
+def wrap(a: float) -> float:
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+@dataclass(frozen=True)
+class Detection:
+    """One sonar return, stamped with the own-ship pose at ping time."""
+
+    stamp_s: float
+    range_m: float
+    bearing_rad: float  # relative to the bow, clockwise
+    strength: float
+    own_north_m: float
+    own_east_m: float
+    own_heading_rad: float
+    range_sigma_m: float
+    bearing_sigma_rad: float
+    heading_sigma_rad: float = 0.0
+
+
+@dataclass(frozen=True)
+class TrackerParams:
+    accel_noise_mps2: float = 0.02  # nearly-constant velocity: white acceleration, m/s^2 per sqrt(Hz)
+    initial_speed_sigma_mps: float = 1.5
+    gate_probability: float = 0.999
+    confirm_m: int = 4  # 3 of 5 lets clutter at one or two false echoes per scan form tracks
+    confirm_n: int = 5
+    delete_misses: int = 4
+    max_position_sigma_m: float = 30.0
+
+    def validate(self) -> None:
+        if not 0 < self.gate_probability < 1 or self.confirm_m > self.confirm_n:
+            raise ValueError("gate probability in (0, 1) and confirm_m <= confirm_n")
+
+
+def transition(dt: float, q: float) -> tuple[np.ndarray, np.ndarray]:
+    """F and the exact discretisation of continuous white acceleration (spectral density q^2)."""
+    F = np.eye(4)
+    F[0, 2] = F[1, 3] = dt
+    b = np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]]) * q * q
+    Q = np.zeros((4, 4))
+    Q[np.ix_([0, 2], [0, 2])] = b
+    Q[np.ix_([1, 3], [1, 3])] = b
+    return F, Q
+
+
+def measure(x: np.ndarray, det: Detection) -> np.ndarray:
+    dn, de = x[0] - det.own_north_m, x[1] - det.own_east_m
+    return np.array([math.hypot(dn, de), wrap(math.atan2(de, dn) - det.own_heading_rad)])
+
+
+def jacobian(x: np.ndarray, det: Detection) -> np.ndarray:
+    """d(range, bearing)/d(n, e, vn, ve)."""
+    dn, de = x[0] - det.own_north_m, x[1] - det.own_east_m
+    r2 = dn * dn + de * de
+    r = math.sqrt(r2)
+    return np.array([[dn / r, de / r, 0.0, 0.0], [-de / r2, dn / r2, 0.0, 0.0]])
+
+
+def noise(det: Detection) -> np.ndarray:
+    return np.diag([det.range_sigma_m**2, det.bearing_sigma_rad**2 + det.heading_sigma_rad**2])
+
+
+def residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    y = np.asarray(a, float) - np.asarray(b, float)
+    y[1] = wrap(y[1])
+    return y
+
+
+def initial_state(det: Detection, speed_sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    """Position from the polar measurement (its covariance by the conversion's Jacobian), velocity 0."""
+    b = det.own_heading_rad + det.bearing_rad
+    n = det.own_north_m + det.range_m * math.cos(b)
+    e = det.own_east_m + det.range_m * math.sin(b)
+    G = np.array([[math.cos(b), -det.range_m * math.sin(b)], [math.sin(b), det.range_m * math.cos(b)]])
+    P = np.zeros((4, 4))
+    P[:2, :2] = G @ noise(det) @ G.T
+    P[2, 2] = P[3, 3] = speed_sigma**2
+    return np.array([n, e, 0.0, 0.0]), P
+
+
+class CovarianceError(ArithmeticError):
+    """A covariance that stopped being finite, symmetric and positive definite."""
+
+
+def check_covariance(P: np.ndarray) -> np.ndarray:
+    P = 0.5 * (P + P.T)
+    if not np.all(np.isfinite(P)):
+        raise CovarianceError("non-finite covariance")
+    try:
+        np.linalg.cholesky(P)
+    except np.linalg.LinAlgError as err:
+        raise CovarianceError("covariance not positive definite") from err
+    return P
+
+
+@dataclass
+class Track:
+    track_id: int
+    ekf: ExtendedKalmanFilter
+    stamp_s: float
+    hits: list[bool] = field(default_factory=list)  # per scan since birth, newest last
+    confirmed: bool = False
+    misses: int = 0
+    last_nis: float | None = None
+
+    @property
+    def x(self) -> np.ndarray:
+        return self.ekf.x
+
+    @property
+    def cov(self) -> np.ndarray:
+        return self.ekf.P
+
+    def quality(self) -> float:
+        recent = self.hits[-10:]
+        return sum(recent) / len(recent) if recent else 0.0
+
+
+@dataclass
+class Tracker:
+    params: TrackerParams = field(default_factory=TrackerParams)
+    tracks: list[Track] = field(default_factory=list)
+    next_id: int = 1
+    deleted: int = 0
+    covariance_resets: int = 0
+
+    @property
+    def gate(self) -> float:
+        return float(chi2.ppf(self.params.gate_probability, 2))
+
+    def predict(self, track: Track, t_s: float) -> None:
+        dt = t_s - track.stamp_s
+        if dt <= 0:
+            return
+        F, Q = transition(dt, self.params.accel_noise_mps2)
+        track.ekf.F, track.ekf.Q = F, Q
+        track.ekf.predict()
+        track.ekf.P = check_covariance(track.ekf.P)
+        track.stamp_s = t_s
+
+    def _innovation(self, track: Track, det: Detection) -> tuple[np.ndarray, np.ndarray]:
+        H = jacobian(track.x, det)
+        S = H @ track.cov @ H.T + noise(det)
+        return residual(np.array([det.range_m, det.bearing_rad]), measure(track.x, det)), S
+
+    def associate(self, detections: list[Detection]) -> dict[int, int]:
+        """Track index -> detection index, by GNN over gated pairs (cost: NIS + log det S)."""
+        if not self.tracks or not detections:
+            return {}
+        big = 1e9
+        cost = np.full((len(self.tracks), len(detections)), big)
+        for i, t in enumerate(self.tracks):
+            for j, d in enumerate(detections):
+                y, S = self._innovation(t, d)
+                nis = float(y @ np.linalg.solve(S, y))
+                if nis <= self.gate:
+                    cost[i, j] = nis + math.log(np.linalg.det(S))
+        rows, cols = linear_sum_assignment(cost)
+        return {int(i): int(j) for i, j in zip(rows, cols, strict=True) if cost[i, j] < big}
+
+    def update(self, track: Track, det: Detection) -> None:
+        y, S = self._innovation(track, det)
+        track.last_nis = float(y @ np.linalg.solve(S, y))  # from the prior innovation
+        track.ekf.update(
+            np.array([det.range_m, det.bearing_rad]),
+            jacobian,
+            measure,
+            R=noise(det),
+            args=(det,),
+            hx_args=(det,),
+            residual=residual,
+        )
+        try:
+            track.ekf.P = check_covariance(track.ekf.P)
+        except CovarianceError:
+            # Keep the track but restart its uncertainty from this detection.
+            self.covariance_resets += 1
+            x0, P0 = initial_state(det, self.params.initial_speed_sigma_mps)
+            track.ekf.x, track.ekf.P = x0, P0
+
+    def initiate(self, det: Detection) -> Track:
+        ekf = ExtendedKalmanFilter(dim_x=4, dim_z=2)
+        ekf.x, ekf.P = initial_state(det, self.params.initial_speed_sigma_mps)
+        track = Track(self.next_id, ekf, det.stamp_s, hits=[True])
+        self.next_id += 1
+        return track
+
+    def step(self, t_s: float, detections: list[Detection]) -> list[Track]:
+        """One scan: all detections share the scan time ``t_s`` closely enough to predict once."""
+        p = self.params
+        for t in self.tracks:
+            self.predict(t, t_s)
+        pairs = self.associate(detections)
+        used = set(pairs.values())
+        for i, t in enumerate(self.tracks):
+            if i in pairs:
+                self.update(t, detections[pairs[i]])
+                t.hits.append(True)
+                t.misses = 0
+            else:
+                t.hits.append(False)
+                t.misses += 1
+                t.last_nis = None
+            if not t.confirmed and sum(t.hits[-p.confirm_n :]) >= p.confirm_m:
+                t.confirmed = True
+        keep = []
+        for t in self.tracks:
+            sigma = math.sqrt(max(t.cov[0, 0] + t.cov[1, 1], 0.0))
+            tentative_dead = not t.confirmed and len(t.hits) >= p.confirm_n
+            if t.misses >= p.delete_misses or sigma > p.max_position_sigma_m or tentative_dead:
+                self.deleted += 1
+            else:
+                keep.append(t)
+        self.tracks = keep + [self.initiate(d) for j, d in enumerate(detections) if j not in used]
+        return [t for t in self.tracks if t.confirmed]
+
+
+@dataclass(frozen=True)
+class ContactEstimate:
+    """What avoidance needs of contact j, with one-sigma uncertainties (linearised)."""
+
+    track_id: int
+    stamp_s: float
+    distance_m: float
+    bearing_rad: float  # true bearing from the own vehicle, clockwise from north
+    speed_mps: float
+    course_rad: float
+    range_rate_mps: float
+    bearing_rate_radps: float
+    cpa_m: float
+    tcpa_s: float
+    sigma: dict[str, float]
+    quality: float
+
+
+def relative_kinematics(x: np.ndarray, own: np.ndarray) -> np.ndarray:
+    """(D, N, V, psi, dD/dt, dN/dt, CPA, TCPA) of contact state x seen from own = (n, e, vn, ve).
+
+    dD/dt = p.w / D and dN/dt = (p_n w_e - p_e w_n) / D^2 for relative position p and velocity w;
+    TCPA = -p.w / |w|^2 (clamped at 0: a contact already past has its CPA now), CPA = |p + w TCPA|.
+    """
+    p = x[:2] - own[:2]
+    w = x[2:4] - own[2:4]
+    D = math.hypot(p[0], p[1])
+    N = math.atan2(p[1], p[0])
+    V = math.hypot(x[2], x[3])
+    psi = math.atan2(x[3], x[2])
+    Ddot = float(p @ w) / D
+    Ndot = float(p[0] * w[1] - p[1] * w[0]) / (D * D)
+    w2 = float(w @ w)
+    tcpa = max(0.0, -float(p @ w) / w2) if w2 > 1e-12 else 0.0
+    cpa = float(np.hypot(*(p + w * tcpa)))
+    return np.array([D, N, V, psi, Ddot, Ndot, cpa, tcpa])
+
+
+KINEMATICS = (
+    "distance_m",
+    "bearing_rad",
+    "speed_mps",
+    "course_rad",
+    "range_rate_mps",
+    "bearing_rate_radps",
+    "cpa_m",
+    "tcpa_s",
+)
+ANGLES = (1, 3)
+
+
+def kinematics_jacobian(x: np.ndarray, own: np.ndarray, eps: float = 1e-6) -> np.ndarray:
+    """d(relative_kinematics)/dx by central differences (exact to O(eps^2) for these smooth maps)."""
+    J = np.zeros((8, 4))
+    for k in range(4):
+        d = np.zeros(4)
+        d[k] = eps * max(1.0, abs(x[k]))
+        f1, f0 = relative_kinematics(x + d, own), relative_kinematics(x - d, own)
+        diff = f1 - f0
+        for a in ANGLES:
+            diff[a] = wrap(diff[a])
+        J[:, k] = diff / (2 * d[k])
+    return J
+
+
+def estimate(track: Track, own: np.ndarray) -> ContactEstimate:
+    k = relative_kinematics(track.x, own)
+    J = kinematics_jacobian(track.x, own)
+    cov = J @ track.cov @ J.T
+    sig = {name: float(math.sqrt(max(cov[i, i], 0.0))) for i, name in enumerate(KINEMATICS)}
+    return ContactEstimate(
+        track.track_id, track.stamp_s, *(float(v) for v in k), sigma=sig, quality=track.quality()
+    )

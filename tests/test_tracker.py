@@ -1,0 +1,148 @@
+"""The contact tracker against hand-computed equations, and on simulated detections."""
+
+import math
+
+import numpy as np
+import pytest
+
+from estimation.tracker import (
+    Detection,
+    Tracker,
+    TrackerParams,
+    check_covariance,
+    estimate,
+    initial_state,
+    jacobian,
+    measure,
+    relative_kinematics,
+    transition,
+)
+
+ONE_DEG = math.radians(1.0)
+
+
+def det(r, b, *, t=0.0, own=(0.0, 0.0, 0.0), sr=0.5, sb=ONE_DEG):
+    return Detection(t, r, b, 1.0, own[0], own[1], own[2], sr, sb, 0.0)
+
+
+def test_measurement_and_jacobian_by_hand():
+    x = np.array([30.0, 40.0, 0.0, 0.0])
+    d = det(0, 0, own=(0.0, 0.0, math.radians(10.0)))
+    assert measure(x, d) == pytest.approx([50.0, math.atan2(40, 30) - math.radians(10.0)])
+    assert jacobian(x, d) == pytest.approx(np.array([[0.6, 0.8, 0, 0], [-40 / 2500, 30 / 2500, 0, 0]]))
+
+
+def test_transition_is_the_exact_white_acceleration_model():
+    F, Q = transition(2.0, 0.1)
+    assert F[0, 2] == 2.0 and F[1, 3] == 2.0
+    assert (
+        Q[0, 0] == pytest.approx(0.01 * 8 / 3)
+        and Q[0, 2] == pytest.approx(0.01 * 2)
+        and Q[2, 2] == pytest.approx(0.02)
+    )
+
+
+def test_relative_kinematics_head_on():
+    own = np.array([0.0, 0.0, 1.0, 0.0])
+    k = relative_kinematics(np.array([100.0, 0.0, -1.0, 0.0]), own)
+    D, N, V, psi, Ddot, Ndot, cpa, tcpa = k
+    assert (D, N, V, abs(psi), Ddot, Ndot, cpa, tcpa) == pytest.approx((100, 0, 1, math.pi, -2, 0, 0, 50))
+
+
+def test_relative_kinematics_abeam_and_opening():
+    own = np.array([0.0, 0.0, 1.0, 0.0])
+    D, N, V, _, Ddot, Ndot, cpa, tcpa = relative_kinematics(np.array([0.0, 100.0, 0.0, 0.0]), own)
+    assert (D, N, V, Ddot, Ndot, cpa, tcpa) == pytest.approx((100, math.pi / 2, 0, 0, 0.01, 100, 0))
+
+
+def test_collision_course_has_zero_bearing_rate_and_cpa():
+    # The paper's P1: own north at 1 m/s, contact at (141.42, 141.42) heading west at 1 m/s.
+    own = np.array([0.0, 0.0, 1.0, 0.0])
+    x = np.array([141.42, 141.42, 0.0, -1.0])
+    _, _, _, _, Ddot, Ndot, cpa, tcpa = relative_kinematics(x, own)
+    assert Ndot == pytest.approx(0.0, abs=1e-12) and cpa == pytest.approx(0.0, abs=1e-6)
+    assert tcpa == pytest.approx(141.42) and Ddot == pytest.approx(-math.sqrt(2))
+
+
+def test_estimate_sigmas_match_the_analytic_propagation():
+    own = np.array([0.0, 0.0, 1.0, 0.0])
+    tracker = Tracker()
+    t = tracker.initiate(det(50.0, math.atan2(40, 30)))
+    e = estimate(t, own)
+    g_d = np.array([0.6, 0.8, 0, 0])
+    g_n = np.array([-40 / 2500, 30 / 2500, 0, 0])
+    assert e.sigma["distance_m"] == pytest.approx(math.sqrt(g_d @ t.cov @ g_d), rel=1e-5)
+    assert e.sigma["bearing_rad"] == pytest.approx(math.sqrt(g_n @ t.cov @ g_n), rel=1e-5)
+    assert e.sigma["distance_m"] == pytest.approx(0.5, rel=1e-6)  # initial: the range noise itself
+
+
+def test_initial_covariance_is_the_polar_conversion():
+    x, P = initial_state(det(100.0, 0.0), 1.5)
+    assert x == pytest.approx([100, 0, 0, 0])
+    assert P[0, 0] == pytest.approx(0.25) and P[1, 1] == pytest.approx((100 * math.radians(1.0)) ** 2)
+
+
+def simulate(tracker, *, scans=40, period=4.0, seed=1, clutter=0):
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(scans):
+        t = k * period
+        own = np.array([t * 1.0, 0.0, 1.0, 0.0])
+        truth = np.array([141.42 - 0.0 * t, 141.42 - 1.0 * t, 0.0, -1.0])
+        dn, de = truth[0] - own[0], truth[1] - own[1]
+        dets = [
+            det(
+                math.hypot(dn, de) + rng.normal(0, 0.5),
+                math.atan2(de, dn) + rng.normal(0, math.radians(1)),
+                t=t,
+                own=(own[0], own[1], 0.0),
+            )
+        ]
+        for _ in range(clutter):
+            dets.append(det(rng.uniform(5, 120), rng.uniform(-1, 1), t=t, own=(own[0], own[1], 0.0)))
+        confirmed = tracker.step(t, dets)
+        out.append((t, own, truth, confirmed))
+    return out
+
+
+def test_collision_course_contact_is_confirmed_fast_and_converges():
+    tracker = Tracker()
+    run = simulate(tracker)
+    first = next(k for k, (_, _, _, c) in enumerate(run) if c)
+    assert first <= 3  # confirmed on the fourth scan (4 of 5)
+    _, own, truth, confirmed = run[-1]
+    (track,) = confirmed
+    e = estimate(track, own)
+    true_k = relative_kinematics(truth, own)
+    assert abs(e.speed_mps - 1.0) < 3 * e.sigma["speed_mps"] + 1e-9
+    assert abs(math.remainder(e.course_rad - true_k[3], 2 * math.pi)) < 3 * e.sigma["course_rad"]
+    assert abs(e.distance_m - true_k[0]) < 3 * e.sigma["distance_m"]
+
+
+def test_clutter_does_not_become_confirmed_tracks():
+    tracker = Tracker()
+    run = simulate(tracker, clutter=3, seed=4)
+    assert all(len(c) == 1 for _, _, _, c in run[5:])
+
+
+def test_covariance_stays_healthy_over_many_random_updates():
+    rng = np.random.default_rng(9)
+    tracker = Tracker(TrackerParams(delete_misses=10**9, max_position_sigma_m=1e9))
+    track = tracker.initiate(det(60.0, 0.3))
+    tracker.tracks = [track]
+    t = 0.0
+    for _ in range(20_000):
+        t += rng.uniform(0.01, 10.0)
+        tracker.predict(track, t)
+        d = det(
+            rng.uniform(0.5, 300.0),
+            rng.uniform(-math.pi, math.pi),
+            t=t,
+            own=(rng.normal(0, 50), rng.normal(0, 50), rng.uniform(-math.pi, math.pi)),
+            sr=rng.uniform(0.01, 5.0),
+            sb=rng.uniform(1e-4, 0.2),
+        )
+        tracker.update(track, d)
+        P = track.cov
+        assert np.all(np.isfinite(P)) and np.allclose(P, P.T)
+        check_covariance(P)
