@@ -54,7 +54,8 @@ class TrackerParams:
     gate_probability: float = 0.999
     confirm_m: int = 4  # 3 of 5 lets clutter at one or two false echoes per scan form tracks
     confirm_n: int = 5
-    delete_misses: int = 4
+    delete_misses: int = 6  # P(6 misses in a row) at P_d = 0.8 is 6e-5; 4 lost tracks in the benchmark
+    tentative_misses: int = 2
     max_position_sigma_m: float = 30.0
 
     def validate(self) -> None:
@@ -154,9 +155,10 @@ class Tracker:
     deleted: int = 0
     covariance_resets: int = 0
 
-    @property
-    def gate(self) -> float:
-        return float(chi2.ppf(self.params.gate_probability, 2))
+    gate: float = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.gate = float(chi2.ppf(self.params.gate_probability, 2))
 
     def predict(self, track: Track, t_s: float) -> None:
         dt = t_s - track.stamp_s
@@ -174,17 +176,37 @@ class Tracker:
         return residual(np.array([det.range_m, det.bearing_rad]), measure(track.x, det)), S
 
     def associate(self, detections: list[Detection]) -> dict[int, int]:
-        """Track index -> detection index, by GNN over gated pairs (cost: NIS + log det S)."""
+        """Track index -> detection index, by GNN over gated pairs (cost: NIS + log det S).
+
+        The innovation of every track against every detection, vectorised over detections: for
+        a track (n, e) and a detection from (n_o, e_o, psi_o), H = [[dn/r, de/r], [-de/r^2, dn/r^2]]
+        on the position block, S = H P_pos H^T + R, and the 2x2 inverse in closed form.
+        """
         if not self.tracks or not detections:
             return {}
         big = 1e9
+        own = np.array([[d.own_north_m, d.own_east_m, d.own_heading_rad] for d in detections])
+        z = np.array([[d.range_m, d.bearing_rad] for d in detections])
+        r_var = np.array([d.range_sigma_m**2 for d in detections])
+        b_var = np.array([d.bearing_sigma_rad**2 + d.heading_sigma_rad**2 for d in detections])
         cost = np.full((len(self.tracks), len(detections)), big)
         for i, t in enumerate(self.tracks):
-            for j, d in enumerate(detections):
-                y, S = self._innovation(t, d)
-                nis = float(y @ np.linalg.solve(S, y))
-                if nis <= self.gate:
-                    cost[i, j] = nis + math.log(np.linalg.det(S))
+            dn, de = t.x[0] - own[:, 0], t.x[1] - own[:, 1]
+            r2 = np.maximum(dn * dn + de * de, 1e-9)
+            r = np.sqrt(r2)
+            y0 = z[:, 0] - r
+            y1 = np.arctan2(
+                np.sin(z[:, 1] - (np.arctan2(de, dn) - own[:, 2])),
+                np.cos(z[:, 1] - (np.arctan2(de, dn) - own[:, 2])),
+            )
+            h = np.stack([np.stack([dn / r, de / r], 1), np.stack([-de / r2, dn / r2], 1)], 1)  # (M, 2, 2)
+            S = h @ t.cov[:2, :2] @ h.transpose(0, 2, 1)
+            S[:, 0, 0] += r_var
+            S[:, 1, 1] += b_var
+            det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
+            nis = (S[:, 1, 1] * y0 * y0 - (S[:, 0, 1] + S[:, 1, 0]) * y0 * y1 + S[:, 0, 0] * y1 * y1) / det
+            ok = nis <= self.gate
+            cost[i, ok] = nis[ok] + np.log(det[ok])
         rows, cols = linear_sum_assignment(cost)
         return {int(i): int(j) for i, j in zip(rows, cols, strict=True) if cost[i, j] < big}
 
@@ -236,7 +258,9 @@ class Tracker:
         keep = []
         for t in self.tracks:
             sigma = math.sqrt(max(t.cov[0, 0] + t.cov[1, 1], 0.0))
-            tentative_dead = not t.confirmed and len(t.hits) >= p.confirm_n
+            # A tentative track confirms on M of the last N scans (a sliding window) and dies on two
+            # consecutive misses: a real contact at P_d = 0.8 survives single misses, clutter does not.
+            tentative_dead = not t.confirmed and t.misses >= p.tentative_misses
             if t.misses >= p.delete_misses or sigma > p.max_position_sigma_m or tentative_dead:
                 self.deleted += 1
             else:

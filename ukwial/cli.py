@@ -95,6 +95,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "loop":
         run_loop_bench(Path(args.out), can=args.can, duration_s=args.duration)
         return 0
+    if args.what == "tracking":
+        from ukwial.bench_tracking import run_tracking_bench
+
+        run_tracking_bench(Path(args.out), runs=args.runs, seed=args.seed)
+        return 0
     if args.what == "mavlink":
         from ukwial.bench import run_mavlink_bench
 
@@ -143,7 +148,9 @@ def parser() -> argparse.ArgumentParser:
     d.set_defaults(func=_cmd_demo)
 
     b = sub.add_parser("bench", help="benchmarks")
-    b.add_argument("what", choices=["loop", "mavlink"])
+    b.add_argument("what", choices=["loop", "mavlink", "tracking"])
+    b.add_argument("--runs", type=int, default=100, help="tracking: Monte Carlo runs")
+    b.add_argument("--seed", type=int, default=1, help="tracking: first seed")
     b.add_argument("--out", required=True)
     b.add_argument("--can", help="socketcan:vcan0 to measure over vcan0 (default: in-process virtual bus)")
     b.add_argument("--duration", type=float, default=120.0, help="loop: simulated seconds per measurement")

@@ -1,0 +1,19 @@
+"""``ukwial bench tracking`` runs end to end and writes the keys the estimation issue names (a few runs)."""
+
+import json
+import math
+
+from ukwial.bench_tracking import run_tracking_bench
+
+
+def test_tracking_bench_smoke(tmp_path):
+    result = run_tracking_bench(tmp_path, runs=4, seed=3, contact_counts=(1, 3))
+    saved = json.loads((tmp_path / "tracking.json").read_text())
+    assert saved["runs"] == 4
+    for case in ("clean", "cluttered"):
+        assert set(saved["rmse_over_sqrt_pcrlb"][case]) == {"D", "N", "V", "psi"}
+        assert all(math.isfinite(v) and v > 0 for v in saved["rmse_over_sqrt_pcrlb"][case].values())
+    assert 0.0 <= saved["anees_in_band_fraction"] <= 1.0 and 0.0 <= saved["anis_in_band_fraction"] <= 1.0
+    assert set(saved["ms_per_scan"]["ours"]) == {"1", "3"}
+    assert (tmp_path / "rmse_vs_pcrlb.png").stat().st_size > 1000
+    assert result["clean"]["confirmation_latency_scans"]["never"] == 0

@@ -1,0 +1,414 @@
+"""``ukwial bench tracking``: the tracker against the posterior Cramer-Rao bound, consistency and cost.
+
+Standard scenario: the own vehicle runs north at 1 m/s; one contact crosses ahead from port to starboard
+(start 120 m north, 30 m west; course 100 deg, 0.6 m/s), scanned every 3 s while inside the sonar's
++-60 deg, 130 m sector. Range sigma 0.3 m, bearing sigma 1 deg, heading sigma 0.2 deg. Clean case:
+P_d = 1, no clutter; cluttered case: P_d = 0.8 and Poisson clutter (mean 2 per scan) uniform over
+the sector. Fixed seeds. Reported after convergence (scan 10 on):
+
+- RMSE of D, N, V, psi over sqrt(PCRLB) computed for the same moving-sensor geometry;
+- the fraction of scans with the run-averaged NEES (4-state) and NIS (2-D, prior innovation) inside
+  their two-sided 95 % chi-square bands;
+- confirmation latency (scans), false confirmed tracks per hour, GOSPA (c = 10 m, p = 2, alpha = 2);
+- milliseconds per scan at 1, 10 and 30 contacts, ours and (when installed) Stone Soup's GNN-EKF
+  tracker fed the same detections, side by side in one run.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+from scipy.stats import chi2
+
+from estimation.pcrlb import information_recursion, kinematics_bound
+from estimation.tracker import (
+    Detection,
+    Tracker,
+    TrackerParams,
+    estimate,
+    initial_state,
+    relative_kinematics,
+    transition,
+    wrap,
+)
+
+
+@dataclass(frozen=True)
+class BenchScenario:
+    scans: int = 30
+    period_s: float = 3.0
+    range_sigma_m: float = 0.3
+    bearing_sigma_rad: float = math.radians(1.0)
+    heading_sigma_rad: float = math.radians(0.2)
+    max_range_m: float = 130.0
+    half_sector_rad: float = math.radians(60.0)
+    p_detect: float = 1.0
+    clutter_per_scan: float = 0.0
+    converged_from: int = 10
+
+
+def own_state(t: float) -> np.ndarray:
+    return np.array([1.0 * t, 0.0, 1.0, 0.0])
+
+
+def contact_state(t: float, start=(120.0, -30.0), course_deg=100.0, speed=0.6) -> np.ndarray:
+    c = math.radians(course_deg)
+    v = np.array([speed * math.cos(c), speed * math.sin(c)])
+    return np.array([start[0] + v[0] * t, start[1] + v[1] * t, v[0], v[1]])
+
+
+def trajectory(sc: BenchScenario, rng) -> list[np.ndarray]:
+    """The contact's truth, drawn from the filter's own motion model (nearly-constant velocity with
+    white acceleration of the same density): the condition under which NEES and NIS can be consistent
+    and the PCRLB with the same Q is the bound."""
+    F, Q = transition(sc.period_s, TrackerParams().accel_noise_mps2)
+    x = contact_state(0.0)
+    out = [x]
+    for _ in range(1, sc.scans):
+        x = F @ x + rng.multivariate_normal(np.zeros(4), Q)
+        out.append(x)
+    return out
+
+
+def detect(truth: np.ndarray, own: np.ndarray, t: float, sc: BenchScenario, rng) -> Detection | None:
+    dn, de = truth[0] - own[0], truth[1] - own[1]
+    r, b = math.hypot(dn, de), math.atan2(de, dn)  # heading 0: bearing relative = true bearing
+    if r > sc.max_range_m or abs(b) > sc.half_sector_rad:
+        return None
+    noisy_b = b + rng.normal(0, sc.bearing_sigma_rad) + rng.normal(0, sc.heading_sigma_rad)
+    return Detection(
+        t,
+        r + rng.normal(0, sc.range_sigma_m),
+        wrap(noisy_b),
+        1.0,
+        own[0],
+        own[1],
+        0.0,
+        sc.range_sigma_m,
+        sc.bearing_sigma_rad,
+        sc.heading_sigma_rad,
+    )
+
+
+def clutter(own: np.ndarray, t: float, sc: BenchScenario, rng) -> list[Detection]:
+    out = []
+    for _ in range(rng.poisson(sc.clutter_per_scan)):
+        out.append(
+            Detection(
+                t,
+                rng.uniform(5.0, sc.max_range_m),
+                rng.uniform(-sc.half_sector_rad, sc.half_sector_rad),
+                0.5,
+                own[0],
+                own[1],
+                0.0,
+                sc.range_sigma_m,
+                sc.bearing_sigma_rad,
+                sc.heading_sigma_rad,
+            )
+        )
+    return out
+
+
+def gospa(estimates: list[np.ndarray], truths: list[np.ndarray], c: float = 10.0, p: float = 2.0) -> float:
+    """GOSPA (alpha = 2) on positions: assignment cost min(d, c)^p, c^p / 2 per miss or false track."""
+    if not estimates and not truths:
+        return 0.0
+    cost = np.array([[min(np.linalg.norm(e[:2] - g[:2]), c) ** p for g in truths] for e in estimates])
+    total = 0.0
+    if estimates and truths:
+        rows, cols = linear_sum_assignment(cost)
+        total = float(cost[rows, cols].sum())
+        unassigned = len(estimates) + len(truths) - 2 * len(rows)
+    else:
+        unassigned = len(estimates) + len(truths)
+    return float((total + c**p / 2 * unassigned) ** (1 / p))
+
+
+def one_run(seed: int, sc: BenchScenario) -> dict[str, Any]:
+    """Our tracker on one run; the truth-originated track is followed from its first detection."""
+    rng = np.random.default_rng(seed)
+    path = trajectory(sc, rng)
+    tracker = Tracker()
+    err, nees, nis, gos = [], [], [], []
+    confirmed_at = None
+    ever_truth: set[int] = set()
+    confirmed_ids: set[int] = set()
+    gate4 = float(chi2.ppf(0.999, 4))
+    for k in range(sc.scans):
+        t = k * sc.period_s
+        own, truth = own_state(t), path[k]
+        d = detect(truth, own, t, sc, rng)
+        seen = d is not None and rng.random() < sc.p_detect
+        dets = ([d] if seen else []) + clutter(own, t, sc, rng)
+        confirmed = tracker.step(t, dets)
+        # The track that is the truth's: the confirmed one closest to it in NEES, inside a 99.9 % gate;
+        # before any is confirmed, the closest tentative one (a fresh tentative track's wide velocity
+        # covariance would otherwise win against a converged track after one outlying detection).
+        ours = None
+        for pool in ([tr for tr in tracker.tracks if tr.confirmed], tracker.tracks):
+            best = gate4
+            for tr in pool:
+                x_err = tr.x - truth
+                v = float(x_err @ np.linalg.solve(tr.cov, x_err))
+                if v < best:
+                    ours, best = tr, v
+            if ours is not None:
+                break
+        if ours is not None:
+            ever_truth.add(ours.track_id)
+            if ours.confirmed and confirmed_at is None:
+                confirmed_at = k
+        confirmed_ids |= {tr.track_id for tr in confirmed}
+        gos.append(gospa([tr.x for tr in confirmed], [truth] if d is not None else []))
+        if ours is None:
+            err.append(None)
+            nees.append(None)
+            nis.append(None)
+            continue
+        e = estimate(ours, own)
+        true_k = relative_kinematics(truth, own)
+        got = np.array([e.distance_m, e.bearing_rad, e.speed_mps, e.course_rad])
+        diff = got - true_k[:4]
+        diff[1], diff[3] = wrap(diff[1]), wrap(diff[3])
+        err.append(diff)
+        x_err = ours.x - truth
+        nees.append(float(x_err @ np.linalg.solve(ours.cov, x_err)))
+        nis.append(ours.last_nis)
+    return {
+        "err": err,
+        "nees": nees,
+        "nis": nis,
+        "gospa": gos,
+        "confirmed_at": confirmed_at,
+        "false_tracks": len(confirmed_ids - ever_truth),
+        "truth": path,
+    }
+
+
+def bound(sc: BenchScenario, truth: list[np.ndarray]) -> list[np.ndarray]:
+    """PCRLB variances of (D, N, V, psi) per scan along one truth trajectory (from its first detection)."""
+    times = [k * sc.period_s for k in range(sc.scans)]
+    own = [own_state(t) for t in times]
+    dets = []
+    for t, x, o in zip(times, truth, own, strict=True):
+        dn, de = x[0] - o[0], x[1] - o[1]
+        dets.append(
+            Detection(
+                t,
+                math.hypot(dn, de),
+                math.atan2(de, dn),
+                1,
+                o[0],
+                o[1],
+                0.0,
+                sc.range_sigma_m,
+                sc.bearing_sigma_rad,
+                sc.heading_sigma_rad,
+            )
+        )
+    _, P0 = initial_state(dets[0], Tracker().params.initial_speed_sigma_mps)
+    visible = [
+        dets[k].range_m <= sc.max_range_m and abs(dets[k].bearing_rad) <= sc.half_sector_rad
+        for k in range(sc.scans)
+    ]
+    covs = []
+    J_inv = P0
+    covs.append(J_inv)
+    for k in range(1, sc.scans):
+        # One step of the recursion at a time, so invisible scans add no information.
+        step = information_recursion(
+            truth[k - 1 : k + 1],
+            dets[k - 1 : k + 1],
+            times[k - 1 : k + 1],
+            J_inv,
+            Tracker().params.accel_noise_mps2,
+            sc.p_detect if visible[k] else 0.0,
+        )
+        J_inv = step[-1]
+        covs.append(J_inv)
+    return [kinematics_bound(c, x, o) ** 2 for c, x, o in zip(covs, truth, own, strict=True)]
+
+
+def evaluate(sc: BenchScenario, runs: int, seed0: int) -> dict[str, Any]:
+    results = [one_run(seed0 + i, sc) for i in range(runs)]
+    # The PCRLB is an expectation over trajectories: average the per-trajectory bounds.
+    bounds = list(np.sqrt(np.mean([bound(sc, r["truth"]) for r in results], axis=0)))
+    k0 = sc.converged_from
+    ratios = {}
+    per_step = []
+    for k in range(sc.scans):
+        errs = [r["err"][k] for r in results if r["err"][k] is not None]
+        if not errs:
+            per_step.append(None)
+            continue
+        rmse = np.sqrt(np.mean(np.square(errs), axis=0))
+        per_step.append((rmse, bounds[k], len(errs)))
+    after = [(rm, b) for k, s in enumerate(per_step) if s is not None and k >= k0 for rm, b, _ in [s]]
+    for i, name in enumerate(("D", "N", "V", "psi")):
+        num = np.sqrt(np.mean([rm[i] ** 2 for rm, _ in after]))
+        den = np.sqrt(np.mean([b[i] ** 2 for _, b in after]))
+        ratios[name] = round(float(num / den), 3)
+
+    def band_fraction(key: str, dof: int) -> tuple[float, list[float]]:
+        lo, hi = chi2.ppf([0.025, 0.975], dof * runs) / runs
+        means, inside = [], 0
+        steps = 0
+        for k in range(k0, sc.scans):
+            vals = [r[key][k] for r in results if r[key][k] is not None]
+            if len(vals) < 0.9 * runs:
+                continue
+            m = float(np.mean(vals))
+            means.append(m)
+            steps += 1
+            inside += lo <= m <= hi
+        return (inside / steps if steps else 0.0), [round(float(lo), 3), round(float(hi), 3)], means
+
+    nees_frac, nees_band, nees_means = band_fraction("nees", 4)
+    nis_frac, nis_band, nis_means = band_fraction("nis", 2)
+    latency = [r["confirmed_at"] for r in results if r["confirmed_at"] is not None]
+    hours = runs * sc.scans * sc.period_s / 3600.0
+    return {
+        "rmse_over_sqrt_pcrlb": ratios,
+        "anees_in_band_fraction": round(nees_frac, 3),
+        "anees_band": nees_band,
+        "anis_in_band_fraction": round(nis_frac, 3),
+        "anis_band": nis_band,
+        "confirmation_latency_scans": {
+            "mean": round(float(np.mean(latency)) + 1, 2) if latency else None,
+            "max": int(max(latency)) + 1 if latency else None,
+            "never": runs - len(latency),
+        },
+        "false_confirmed_tracks_per_hour": round(sum(r["false_tracks"] for r in results) / hours, 2),
+        "gospa_mean_m": round(float(np.mean([g for r in results for g in r["gospa"][k0:]])), 3),
+        "per_step": {
+            "rmse": [None if s is None else [round(float(v), 4) for v in s[0]] for s in per_step],
+            "sqrt_pcrlb": [[round(float(v), 4) for v in b] for b in bounds],
+            "anees": [round(m, 3) for m in nees_means],
+            "anis": [round(m, 3) for m in nis_means],
+        },
+    }
+
+
+def many_contacts(n: int, scans: int, rng) -> list[list[Detection]]:
+    """n contacts on a grid ahead, each moving, all detected; the scans' detections."""
+    out = []
+    starts = [(40.0 + 12.0 * (i // 6), -40.0 + 16.0 * (i % 6)) for i in range(n)]
+    for k in range(scans):
+        t = k * 3.0
+        own = own_state(t)
+        dets = []
+        for i, s in enumerate(starts):
+            x = contact_state(t, start=(s[0] + 60.0, s[1]), course_deg=90.0 + 7.0 * i, speed=0.5)
+            dn, de = x[0] - own[0], x[1] - own[1]
+            dets.append(
+                Detection(
+                    t,
+                    math.hypot(dn, de) + rng.normal(0, 0.3),
+                    math.atan2(de, dn) + rng.normal(0, math.radians(1.0)),
+                    1.0,
+                    own[0],
+                    own[1],
+                    0.0,
+                    0.3,
+                    math.radians(1.0),
+                    math.radians(0.2),
+                )
+            )
+        out.append(dets)
+    return out
+
+
+def time_ours(scans: list[list[Detection]]) -> float:
+    tracker = Tracker()
+    t0 = time.perf_counter()
+    for dets in scans:
+        tracker.step(dets[0].stamp_s, dets)
+    return (time.perf_counter() - t0) / len(scans) * 1e3
+
+
+def run_tracking_bench(
+    out: Path, *, runs: int, seed: int, contact_counts: tuple[int, ...] = (1, 10, 30)
+) -> dict[str, Any]:
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    clean = evaluate(BenchScenario(), runs, seed)
+    cluttered = evaluate(BenchScenario(p_detect=0.8, clutter_per_scan=2.0), runs, seed + 10_000)
+    rng = np.random.default_rng(seed)
+    timing: dict[str, dict[str, float | None]] = {"ours": {}, "stonesoup": {}}
+    from ukwial import bench_stonesoup
+
+    for n in contact_counts:
+        scans = many_contacts(n, 20, rng)
+        timing["ours"][str(n)] = round(time_ours(scans), 3)
+        timing["stonesoup"][str(n)] = bench_stonesoup.time_per_scan(scans)
+    result = {
+        "runs": runs,
+        "seed": seed,
+        "rmse_over_sqrt_pcrlb": {
+            "clean": clean.pop("rmse_over_sqrt_pcrlb"),
+            "cluttered": cluttered.pop("rmse_over_sqrt_pcrlb"),
+        },
+        "anees_in_band_fraction": clean["anees_in_band_fraction"],
+        "anis_in_band_fraction": clean["anis_in_band_fraction"],
+        "ms_per_scan": timing,
+        "clean": clean,
+        "cluttered": cluttered,
+        "wall_s": round(time.perf_counter() - t0, 1),
+    }
+    (out / "tracking.json").write_text(json.dumps(result, indent=1) + "\n")
+    _plot(out, clean, BenchScenario())
+    print(
+        json.dumps(
+            {
+                k: result[k]
+                for k in (
+                    "runs",
+                    "rmse_over_sqrt_pcrlb",
+                    "anees_in_band_fraction",
+                    "anis_in_band_fraction",
+                    "ms_per_scan",
+                )
+            },
+            indent=1,
+        )
+    )
+    return result
+
+
+def _plot(out: Path, clean: dict[str, Any], sc: BenchScenario) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = clean["per_step"]
+    t = [k * sc.period_s for k in range(sc.scans)]
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
+    for i, (ax, name, scale) in enumerate(
+        zip(
+            axes.flat,
+            ("D [m]", "N [deg]", "V [m/s]", "psi [deg]"),
+            (1, 180 / math.pi, 1, 180 / math.pi),
+            strict=True,
+        )
+    ):
+        rm = [None if r is None else r[i] * scale for r in steps["rmse"]]
+        ax.plot(t, rm, "b.-", label="RMSE")
+        ax.plot(t, [b[i] * scale for b in steps["sqrt_pcrlb"]], "k--", label="sqrt(PCRLB)")
+        ax.set_ylabel(name)
+        ax.set_yscale("log")
+        ax.grid(True, alpha=0.3)
+    axes[0, 0].legend()
+    for ax in axes[1]:
+        ax.set_xlabel("t [s]")
+    fig.suptitle("Tracker RMSE against the posterior Cramer-Rao bound (clean case)")
+    fig.savefig(out / "rmse_vs_pcrlb.png", dpi=100, bbox_inches="tight")
+    plt.close(fig)
