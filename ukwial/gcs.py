@@ -83,10 +83,12 @@ class GroundStation:
         return self.wait_for("COMMAND_ACK", timeout_s, lambda m: m.command == cmd, since=mark)
 
     def connect(self, timeout_s: float = 60.0) -> Any:
+        """A heartbeat from the vehicle that arrives after this call (so a restarted vehicle's)."""
         hb = mavlink.MAVLink_heartbeat_message(
             mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3
         )
-        return self.wait_for("HEARTBEAT", timeout_s, poke=lambda: self.send(hb))
+        self.drain()
+        return self.wait_for("HEARTBEAT", timeout_s, poke=lambda: self.send(hb), since=len(self.seen))
 
     def close(self) -> None:
         self.sock.close()

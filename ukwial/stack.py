@@ -86,8 +86,10 @@ class Stack:
                 self.dvl,
                 "--mavlink",
                 f"udpin:127.0.0.1:{self.mav_port}",
-                "--track-from",
-                str(self.scenario),
+                # Each stack its own mission, parameters and .tlog: nothing leaks between tests.
+                "--state-dir",
+                str(self.workdir / "state"),
+                *(["--track-from", str(self.scenario)] if self.track_from_scenario else []),
                 *(extra or []),
             ],
             "autopilot.log",
