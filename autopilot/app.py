@@ -10,13 +10,16 @@ the next CAN frame, bounded by the caller's timeout.
 from __future__ import annotations
 
 import logging
+import math
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import dronecan
+import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot import mission as missions
@@ -29,8 +32,10 @@ from autopilot.vehicle import CycleOutput, VehicleCore
 from drivers.ahrs import AhrsDecodeError, ahrs_from_dronecan
 from drivers.canbus import PRIORITY_HIGH, DroneCANPort, data_type_id
 from drivers.dvl import DvlClient, DvlVelocity
+from drivers.ping360 import DetectorParams, Echo, Ping360Client, Pose, cfar, cluster
 from drivers.thrusters import ESC_COUNT, EscStatusSample, esc_status_from_dronecan, raw_command
-from estimation.navigation import Navigator
+from estimation.navigation import Navigator, OwnShip
+from estimation.tracker import ContactEstimate, Detection, Tracker, estimate
 
 log = logging.getLogger(__name__)
 
@@ -53,6 +58,7 @@ class AutopilotApp:
     dvl: DvlClient
     router: Router
     state_dir: Path | None = None
+    sonar: Ping360Client | None = None
     # A track given on the command line (--track-from) replaces a stored mission; one in the config
     # file is only the default for a vehicle with no mission yet.
     track_forced: bool = False
@@ -66,6 +72,12 @@ class AutopilotApp:
     rejected: dict[str, int] = field(default_factory=dict)
     on_cycle: Callable[[CycleOutput], None] | None = None
     last_cycle: CycleOutput | None = None
+    tracker: Tracker = field(init=False)
+    contacts: list[ContactEstimate] = field(default_factory=list)  # confirmed, for avoidance and telemetry
+    _echoes: list[Echo] = field(default_factory=list)
+    # (end time, detections, confirmed track ids) of recent sweeps, for tests and diagnostics.
+    sweeps: deque[tuple[float, int, tuple[int, ...]]] = field(default_factory=lambda: deque(maxlen=1000))
+    _announced: set[int] = field(default_factory=set)
     _defaults: AutopilotConfig = field(init=False)
     _last_ahrs_wall_s: float = field(default_factory=time.monotonic)
     _boot_wall_s: float = field(default_factory=time.monotonic)
@@ -83,6 +95,8 @@ class AutopilotApp:
             self.config = parameters.apply_overrides(self.config, stored, str(self.state_dir / "params.toml"))
         self.core = VehicleCore(self.config.core_params(), [])
         self.navigator = Navigator(self.config.navigation)
+        self.tracker = Tracker(self.config.tracker)
+        self._detector = DetectorParams()
         origin = Origin(self.config.origin.lat_deg, self.config.origin.lon_deg)
         self.missions = MissionServer(origin, self.config.vehicle.system_id, self.config.vehicle.component_id)
         stored_items = missions.load(self._mission_path) if self.state_dir is not None else []
@@ -165,6 +179,8 @@ class AutopilotApp:
         if self._failsafe_active:
             self._failsafe_active = False
             self.core._event("AHRS back")
+        if self.sonar is not None:
+            self._sonar_step(own)
         out = self.core.step(own, own.stamp_s)
         self.can_port.broadcast(raw_command(out.esc_commands), PRIORITY_HIGH)
         self.cycles += 1
@@ -180,6 +196,44 @@ class AutopilotApp:
         if self.on_cycle is not None:
             self.on_cycle(out)
         return 1
+
+    def _sonar_step(self, own: OwnShip) -> None:
+        """Run the sector scan; at the end of each sweep, detections -> tracker -> contact estimates."""
+        assert self.sonar is not None
+        c = self.config.sonar
+        pose = Pose(own.stamp_s, own.north_m, own.east_m, own.heading_rad, math.radians(c.heading_sigma_deg))
+        pings, swept = self.sonar.poll(time.monotonic(), pose)
+        for p in pings:
+            self._echoes += cfar(p, self._detector)
+        if not swept:
+            return
+        found = cluster(self._echoes, self.sonar.profile, self._detector)
+        self._echoes = []
+        dets = [
+            Detection(
+                d.stamp_s,
+                d.range_m,
+                d.bearing_rad,
+                d.strength,
+                d.pose.north_m,
+                d.pose.east_m,
+                d.pose.heading_rad,
+                c.range_sigma_m,
+                math.radians(c.bearing_sigma_deg),
+                d.pose.heading_sigma_rad,
+            )
+            for d in found
+        ]
+        confirmed = self.tracker.step(own.stamp_s, dets)
+        self.sweeps.append((own.stamp_s, len(dets), tuple(t.track_id for t in confirmed)))
+        me = np.array([own.north_m, own.east_m, own.v_north_mps, own.v_east_mps])
+        self.contacts = [estimate(t, me) for t in confirmed]
+        for e in self.contacts:
+            if e.track_id not in self._announced:
+                self._announced.add(e.track_id)
+                self.core._event(
+                    f"Contact {e.track_id}: {e.distance_m:.0f} m, {math.degrees(e.bearing_rad) % 360:.0f} deg"
+                )
 
     def _watchdog(self) -> None:
         """No AHRS: no control. Send neutral commands at 20 Hz so the ESCs stop at once, and say so."""
@@ -353,6 +407,12 @@ class AutopilotApp:
             return telemetry.esc_telemetry(self.esc_status, 4)
         if name == "POSITION_TARGET_LOCAL_NED":
             return telemetry.position_target(cycle, ms)
+        if name == "AIS_VESSEL" and own is not None:
+            return [telemetry.ais_vessel(e, own, origin) for e in self.contacts]
+        if name == "COLLISION":
+            return [
+                m for e in self.contacts if (m := telemetry.collision(e, self.config.sonar.alert_distance_m))
+            ]
         if own is None:
             return None
         if name == "ATTITUDE":
@@ -374,8 +434,8 @@ class AutopilotApp:
             self.router.send(telemetry.statustext(severity, text))
         for name in self.streams.due(time.monotonic()):
             msg = self._build(name)
-            if msg is not None:
-                self.router.send(msg)
+            for m in msg if isinstance(msg, list) else [msg] if msg is not None else []:
+                self.router.send(m)
 
     def run(self, should_stop: Callable[[], bool] = lambda: False) -> None:
         while not should_stop():
@@ -384,6 +444,8 @@ class AutopilotApp:
     def close(self) -> None:
         self.dvl.close()
         self.can_port.close()
+        if self.sonar is not None:
+            self.sonar.close()
         self.router.close()
 
 

@@ -10,6 +10,7 @@ from autopilot.guidance import GuidanceParams
 from autopilot.vehicle import CoreParams, FailsafeParams
 from drivers.config import CanSpec, from_mapping, load_toml, parse_host_port
 from estimation.navigation import NavigationParams
+from estimation.tracker import TrackerParams
 
 
 @dataclass(frozen=True)
@@ -84,6 +85,29 @@ class StorageSection:
 
 
 @dataclass(frozen=True)
+class SonarSection:
+    """The scanning sonar (Ping360 protocol over UDP) and how its detections are weighted."""
+
+    enabled: bool = True
+    address: str = "127.0.0.1:12345"
+    profile: str = "long-range"  # or "ping360"
+    range_sigma_m: float = 0.3
+    bearing_sigma_deg: float = 1.0
+    heading_sigma_deg: float = 0.2
+    alert_distance_m: float = 50.0  # COLLISION for contacts whose predicted CPA is inside this
+
+    def validate(self) -> None:
+        parse_host_port(self.address, "sonar.address")
+        if self.profile not in ("long-range", "ping360"):
+            raise ValueError("sonar.profile must be long-range or ping360")
+        if (
+            min(self.range_sigma_m, self.bearing_sigma_deg, self.alert_distance_m) <= 0
+            or self.heading_sigma_deg < 0
+        ):
+            raise ValueError("sonar sigmas and the alert distance must be positive")
+
+
+@dataclass(frozen=True)
 class MissionSection:
     track: list[tuple[float, float]] = field(default_factory=list)  # turn points (north, east) m
 
@@ -100,6 +124,8 @@ class AutopilotConfig:
     failsafe: FailsafeParams = field(default_factory=FailsafeParams)
     mission: MissionSection = field(default_factory=MissionSection)
     origin: OriginSection = field(default_factory=OriginSection)
+    sonar: SonarSection = field(default_factory=SonarSection)
+    tracker: TrackerParams = field(default_factory=TrackerParams)
     storage: StorageSection = field(default_factory=StorageSection)
 
     @classmethod

@@ -97,7 +97,12 @@ DATA_STREAMS: dict[int, tuple[str, ...]] = {
     mavlink.MAV_DATA_STREAM_RC_CHANNELS: ("SERVO_OUTPUT_RAW",),
     mavlink.MAV_DATA_STREAM_EXTRA1: ("ATTITUDE",),
     mavlink.MAV_DATA_STREAM_EXTRA2: ("VFR_HUD",),
-    mavlink.MAV_DATA_STREAM_EXTRA3: ("ESC_TELEMETRY_1_TO_4", "ESC_TELEMETRY_5_TO_8"),
+    mavlink.MAV_DATA_STREAM_EXTRA3: (
+        "ESC_TELEMETRY_1_TO_4",
+        "ESC_TELEMETRY_5_TO_8",
+        "AIS_VESSEL",
+        "COLLISION",
+    ),
 }
 DATA_STREAMS[mavlink.MAV_DATA_STREAM_ALL] = tuple(n for g in DATA_STREAMS.values() for n in g)
 
@@ -115,6 +120,8 @@ DEFAULT_RATES_HZ: dict[str, float] = {
     "ESC_TELEMETRY_5_TO_8": 2.0,
     "MISSION_CURRENT": 1.0,
     "HOME_POSITION": 0.2,
+    "AIS_VESSEL": 1.0,
+    "COLLISION": 1.0,
 }
 
 

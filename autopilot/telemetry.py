@@ -15,6 +15,7 @@ from autopilot.modes import MODES, Mode
 from autopilot.vehicle import CycleOutput
 from drivers.thrusters import ESC_COUNT, RAW_COMMAND_MAX, EscStatusSample
 from estimation.navigation import OwnShip
+from estimation.tracker import ContactEstimate
 
 S = mavlink  # short alias for the MAV_SYS_STATUS_SENSOR_* bits
 
@@ -214,6 +215,54 @@ def autopilot_version(system_id: int) -> mavlink.MAVLink_autopilot_version_messa
     sw = (major << 24) | (minor << 16) | (patch << 8) | mavlink.FIRMWARE_VERSION_TYPE_DEV
     return mavlink.MAVLink_autopilot_version_message(
         CAPABILITIES, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x554B5749414C0000 | system_id
+    )
+
+
+def ais_vessel(e: ContactEstimate, own: OwnShip, origin: Origin) -> mavlink.MAVLink_ais_vessel_message:
+    """A sonar contact as an AIS target, so ground stations draw it: position from D and N, course and
+    speed from psi and V. MMSI 970000000 + track id: the 970 range marks non-AIS stations (SART-like)."""
+    n = own.north_m + e.distance_m * math.cos(e.bearing_rad)
+    east = own.east_m + e.distance_m * math.sin(e.bearing_rad)
+    lat, lon = origin.to_global(n, east)
+    flags = mavlink.AIS_FLAGS_VALID_COG | mavlink.AIS_FLAGS_VALID_VELOCITY | mavlink.AIS_FLAGS_VALID_NAME
+    return mavlink.MAVLink_ais_vessel_message(
+        970_000_000 + e.track_id,
+        round(lat * 1e7),
+        round(lon * 1e7),
+        round(math.degrees(e.course_rad) % 360 * 100),
+        36000,
+        min(65534, round(e.speed_mps * 100)),
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+        b"",
+        f"SONAR {e.track_id}".encode(),
+        0,
+        flags,
+    )
+
+
+def collision(e: ContactEstimate, alert_m: float) -> mavlink.MAVLink_collision_message | None:
+    """COLLISION for a contact whose predicted CPA is inside the alert distance (HIGH inside half of it)."""
+    if e.cpa_m >= alert_m or e.tcpa_s <= 0.0:
+        return None
+    threat = (
+        mavlink.MAV_COLLISION_THREAT_LEVEL_HIGH
+        if e.cpa_m < alert_m / 2
+        else mavlink.MAV_COLLISION_THREAT_LEVEL_LOW
+    )
+    return mavlink.MAVLink_collision_message(
+        mavlink.MAV_COLLISION_SRC_MAVLINK_GPS_GLOBAL_INT,
+        970_000_000 + e.track_id,
+        mavlink.MAV_COLLISION_ACTION_REPORT,
+        threat,
+        e.tcpa_s,
+        0.0,
+        e.cpa_m,
     )
 
 

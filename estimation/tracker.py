@@ -189,9 +189,22 @@ class Tracker:
         z = np.array([[d.range_m, d.bearing_rad] for d in detections])
         r_var = np.array([d.range_sigma_m**2 for d in detections])
         b_var = np.array([d.bearing_sigma_rad**2 + d.heading_sigma_rad**2 for d in detections])
+        stamps = np.array([d.stamp_s for d in detections])
+        q2 = self.params.accel_noise_mps2**2
         cost = np.full((len(self.tracks), len(detections)), big)
         for i, t in enumerate(self.tracks):
-            dn, de = t.x[0] - own[:, 0], t.x[1] - own[:, 1]
+            # Each detection of a sweep has its own ping time: predict the position block to it.
+            dt = np.maximum(stamps - t.stamp_s, 0.0)
+            pn = t.x[0] + t.x[2] * dt
+            pe = t.x[1] + t.x[3] * dt
+            P = t.cov
+            Ppp = (
+                P[:2, :2][None]
+                + dt[:, None, None] * (P[:2, 2:] + P[2:, :2])[None]
+                + (dt * dt)[:, None, None] * P[2:, 2:][None]
+            )
+            Ppp = Ppp + (q2 * dt**3 / 3)[:, None, None] * np.eye(2)[None]
+            dn, de = pn - own[:, 0], pe - own[:, 1]
             r2 = np.maximum(dn * dn + de * de, 1e-9)
             r = np.sqrt(r2)
             y0 = z[:, 0] - r
@@ -200,7 +213,7 @@ class Tracker:
                 np.cos(z[:, 1] - (np.arctan2(de, dn) - own[:, 2])),
             )
             h = np.stack([np.stack([dn / r, de / r], 1), np.stack([-de / r2, dn / r2], 1)], 1)  # (M, 2, 2)
-            S = h @ t.cov[:2, :2] @ h.transpose(0, 2, 1)
+            S = h @ Ppp @ h.transpose(0, 2, 1)
             S[:, 0, 0] += r_var
             S[:, 1, 1] += b_var
             det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
@@ -238,21 +251,24 @@ class Tracker:
         return track
 
     def step(self, t_s: float, detections: list[Detection]) -> list[Track]:
-        """One scan: all detections share the scan time ``t_s`` closely enough to predict once."""
+        """One scan (a sonar sweep) ending at ``t_s``. Detections keep their own ping times: the
+        association predicts each track to each detection's time, each update happens at its
+        detection's time, and then every track is predicted to ``t_s``."""
         p = self.params
-        for t in self.tracks:
-            self.predict(t, t_s)
         pairs = self.associate(detections)
         used = set(pairs.values())
         for i, t in enumerate(self.tracks):
             if i in pairs:
-                self.update(t, detections[pairs[i]])
+                d = detections[pairs[i]]
+                self.predict(t, d.stamp_s)
+                self.update(t, d)
                 t.hits.append(True)
                 t.misses = 0
             else:
                 t.hits.append(False)
                 t.misses += 1
                 t.last_nis = None
+            self.predict(t, t_s)
             if not t.confirmed and sum(t.hits[-p.confirm_n :]) >= p.confirm_m:
                 t.confirmed = True
         keep = []

@@ -19,10 +19,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 from drivers.config import from_mapping, load_toml
 from drivers.errors import ConfigError
+from sitl.contacts import ContactSpec
 
 
 @dataclass(frozen=True)
@@ -78,9 +78,29 @@ class DvlSpec:
 
 
 @dataclass(frozen=True)
+class SonarSpec:
+    """The scanning sonar, speaking the Ping360 protocol over UDP. It answers what it is asked (range,
+    angle, samples come with each request, as a Ping360's do); the transducer sets the beam."""
+
+    enabled: bool = True
+    host: str = "127.0.0.1"
+    port: int = 12345  # the Ethernet Ping360's UDP port
+    beam_deg: float = 3.0  # two-way -3 dB beam width: 3 deg long-range class, 2 deg for a Ping360
+    false_echo_rate_per_ping: float = 0.01
+    reverberation_level: float = 10.0  # mean background intensity in counts (0-255)
+    contact_level: float = 120.0  # mean echo of a -10 dB target after the sonar's TVG, counts
+    speed_of_sound_mps: float = 1500.0
+
+    def validate(self) -> None:
+        if not 0.5 <= self.beam_deg <= 20 or self.speed_of_sound_mps <= 0:
+            raise ValueError("beam_deg in [0.5, 20] and a positive speed of sound")
+
+
+@dataclass(frozen=True)
 class SensorsSpec:
     ahrs: AhrsSpec = field(default_factory=AhrsSpec)
     dvl: DvlSpec = field(default_factory=DvlSpec)
+    sonar: SonarSpec = field(default_factory=SonarSpec)
 
 
 @dataclass(frozen=True)
@@ -91,14 +111,15 @@ class Scenario:
     track: TrackSpec = field(default_factory=TrackSpec)
     sim: SimSpec = field(default_factory=SimSpec)
     sensors: SensorsSpec = field(default_factory=SensorsSpec)
-    contacts: list[dict[str, Any]] = field(default_factory=list)  # filled in by the estimation issue
+    contacts: list[ContactSpec] = field(default_factory=list)
 
     def validate(self) -> None:
         for n, e in self.track.points:
             if not (math.isfinite(n) and math.isfinite(e)):
                 raise ValueError("track points must be finite")
-        if self.contacts:
-            raise ValueError("contacts are not simulated yet (they arrive with the sonar)")
+        ids = [c.id for c in self.contacts]
+        if len(ids) != len(set(ids)):
+            raise ValueError("contact ids must be unique")
 
     @classmethod
     def load(cls, path: str | Path) -> Scenario:

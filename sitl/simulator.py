@@ -27,9 +27,11 @@ from drivers.ahrs import AhrsSample, ahrs_solution
 from drivers.canbus import PRIORITY_HIGH, PRIORITY_LOW, PRIORITY_LOWEST, DroneCANPort, data_type_id
 from drivers.dvl import DvlDeadReckoning, DvlVelocity, dead_reckoning_report, velocity_report
 from drivers.thrusters import ESC_COUNT, ThrusterLayout
+from sitl.contacts import ContactState, contact_state
 from sitl.devices import AhrsNoise, DvlServer, EscNode, node_status
 from sitl.model import VehicleModel, initial_state, rk4_step, saturate_thrust
 from sitl.scenario import Scenario
+from sitl.sonar import SonarServer
 
 log = logging.getLogger(__name__)
 
@@ -133,6 +135,9 @@ class Simulator:
     def thrust_n(self) -> np.ndarray:
         return self.x[6:10].copy()
 
+    def contacts(self) -> list[ContactState]:
+        return [contact_state(c, self.t_s) for c in self.scenario.contacts]
+
     def truth(self) -> dict[str, Any]:
         """A ground-truth log line: NED, heading clockwise from north."""
         return {
@@ -146,7 +151,16 @@ class Simulator:
                 "r_radps": float(self.x[5]),
             },
             "thrust_n": [round(float(f), 2) for f in self.x[6:10]],
-            "contacts": [],
+            "contacts": [
+                {
+                    "id": c.id,
+                    "north_m": c.north_m,
+                    "east_m": c.east_m,
+                    "course_rad": c.course_rad,
+                    "speed_mps": c.speed_mps,
+                }
+                for c in self.contacts()
+            ],
         }
 
 
@@ -158,6 +172,7 @@ class SitlRunner:
     can_port: DroneCANPort
     dvl: DvlServer | None
     truth_log: IO[str] | None = None
+    sonar: SonarServer | None = None
     commands_received: int = 0
     ticks: int = 0
     _ports: dict[int, DroneCANPort] = field(default_factory=dict)
@@ -215,6 +230,8 @@ class SitlRunner:
         if self.truth_log is not None and self._every(sim.scenario.sim.truth_rate_hz):
             self.truth_log.write(json.dumps(sim.truth()) + "\n")
             self.truth_log.flush()  # readers (tests, plots) follow the log live
+        if self.sonar is not None:
+            self.sonar.serve(sim.t_s, sim.x[0:3].copy(), sim.contacts())
         # The AHRS frame goes last: in lockstep it is the autopilot's cue to compute this tick's command.
         self._ports[sim.scenario.sensors.ahrs.node_id].broadcast(ahrs_solution(sim.ahrs()), PRIORITY_HIGH)
 
@@ -253,6 +270,8 @@ class SitlRunner:
     def close(self) -> None:
         if self.dvl is not None:
             self.dvl.close()
+        if self.sonar is not None:
+            self.sonar.close()
         if self.truth_log is not None:
             self.truth_log.close()
         self.can_port.close()

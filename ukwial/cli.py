@@ -39,7 +39,10 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
             scenario, sim=dataclasses.replace(scenario.sim, duration_s=args.duration)
         )
     dvl_port = parse_host_port(args.dvl, "--dvl")[1] if args.dvl else None
-    runner = build_sitl(scenario, CanSpec.parse(args.can), truth_log=args.truth_log, dvl_port=dvl_port)
+    sonar_port = parse_host_port(args.sonar, "--sonar")[1] if args.sonar else None
+    runner = build_sitl(
+        scenario, CanSpec.parse(args.can), truth_log=args.truth_log, dvl_port=dvl_port, sonar_port=sonar_port
+    )
     stop = _StopFlag()
     log.info(
         "SITL %s on %s, DVL on tcp %d, %s clock",
@@ -68,7 +71,7 @@ def _cmd_autopilot(args: argparse.Namespace) -> int:
 
     config = AutopilotConfig.load(args.config) if args.config else AutopilotConfig()
     track = list(Scenario.load(args.track_from).track.points) if args.track_from else None
-    config = with_overrides(config, mavlink=args.mavlink or None, dvl=args.dvl, track=track)
+    config = with_overrides(config, mavlink=args.mavlink or None, dvl=args.dvl, track=track, sonar=args.sonar)
     can = CanSpec.parse(args.can) if args.can else None
     state = Path(args.state_dir) if args.state_dir else None
     app = build_autopilot(config, can, state_dir=state, track_forced=track is not None)
@@ -127,6 +130,7 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--truth-log", help="ground-truth JSON lines file (never read by the autopilot)")
     s.add_argument("--dvl", help="HOST:PORT for the DVL's TCP server (default from the scenario)")
     s.add_argument("--duration", type=float, help="override the scenario's duration, s")
+    s.add_argument("--sonar", help="HOST:PORT for the sonar's UDP endpoint (default from the scenario)")
     s.set_defaults(func=_cmd_sitl)
 
     a = sub.add_parser("autopilot", help="run the vehicle autopilot")
@@ -134,6 +138,7 @@ def parser() -> argparse.ArgumentParser:
     a.add_argument("--can", help="INTERFACE:CHANNEL, overrides the config")
     a.add_argument("--mavlink", action="append", help="MAVLink endpoint (udpin:HOST:PORT, udpout:HOST:PORT)")
     a.add_argument("--dvl", help="HOST:PORT of the DVL, overrides the config")
+    a.add_argument("--sonar", help="HOST:PORT of the Ping360-protocol sonar, overrides the config")
     a.add_argument(
         "--track-from", help="take the preset track from this scenario file (replaces the stored mission)"
     )

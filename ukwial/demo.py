@@ -58,12 +58,13 @@ class InProcessLoop:
         # python-can's virtual channels are process-wide: a fresh name per loop keeps loops apart.
         self.channel = f"ukwial-{os.getpid()}-{next(_channels)}"
         can = CanSpec("virtual", self.channel)
-        self.runner = build_sitl(self.scenario, can, dvl_port=0)
+        self.runner = build_sitl(self.scenario, can, dvl_port=0, sonar_port=0)
         cfg = with_overrides(
             self.config,
             mavlink=list(self.mavlink),
             dvl=f"127.0.0.1:{self.runner.dvl.port}",
             track=list(self.scenario.track.points),
+            sonar=f"127.0.0.1:{self.runner.sonar.port}" if self.runner.sonar is not None else None,
         )
         self.state = tempfile.TemporaryDirectory(prefix="ukwial-demo-")
         state = self.state_dir or Path(self.state.name)

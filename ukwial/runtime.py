@@ -6,6 +6,8 @@ import dataclasses
 import os
 from pathlib import Path
 
+import numpy as np
+
 from autopilot.app import AutopilotApp
 from autopilot.config import AutopilotConfig
 from autopilot.link import Router
@@ -13,11 +15,13 @@ from drivers.canbus import DroneCANPort, open_bus
 from drivers.config import CanSpec, parse_host_port
 from drivers.dvl import DvlClient
 from drivers.mavlink_port import open_endpoint
+from drivers.ping360 import Ping360Client, SonarProfile
 from drivers.tlog import TlogWriter
 from sitl.devices import DvlServer
 from sitl.model import VehicleModel
 from sitl.scenario import Scenario
 from sitl.simulator import Simulator, SitlRunner, open_truth_log
+from sitl.sonar import SonarServer
 
 SITL_NODE_ID = 1  # the simulator's own listener node (it only receives)
 
@@ -29,6 +33,7 @@ def build_sitl(
     truth_log: str | Path | None = None,
     dvl_port: int | None = None,
     with_dvl: bool = True,
+    sonar_port: int | None = None,
 ) -> SitlRunner:
     model = VehicleModel.load(scenario.sim.model or None)
     sim = Simulator(scenario, model)
@@ -37,8 +42,15 @@ def build_sitl(
         spec = scenario.sensors.dvl
         dvl = DvlServer(spec.host, spec.port if dvl_port is None else dvl_port)
         dvl.open()
+    sonar = None
+    if scenario.sensors.sonar.enabled:
+        spec = scenario.sensors.sonar
+        if sonar_port is not None:
+            spec = dataclasses.replace(spec, port=sonar_port)
+        sonar = SonarServer(spec, np.random.default_rng(scenario.sim.seed + 1000))
+        sonar.open()
     port = DroneCANPort(open_bus(can), SITL_NODE_ID)
-    return SitlRunner(sim, port, dvl, open_truth_log(truth_log))
+    return SitlRunner(sim, port, dvl, open_truth_log(truth_log), sonar)
 
 
 def build_autopilot(
@@ -60,7 +72,13 @@ def build_autopilot(
     )
     router = Router(endpoints, config.vehicle.system_id, config.vehicle.component_id, tlog)
     port_can = DroneCANPort(open_bus(can), config.vehicle.node_id)
-    return AutopilotApp(config, port_can, DvlClient(host, port), router, state, track_forced=track_forced)
+    sonar = None
+    if config.sonar.enabled:
+        s_host, s_port = parse_host_port(config.sonar.address, "sonar.address")
+        sonar = Ping360Client(s_host, s_port, SonarProfile.named(config.sonar.profile))
+    return AutopilotApp(
+        config, port_can, DvlClient(host, port), router, state, sonar=sonar, track_forced=track_forced
+    )
 
 
 def with_overrides(
@@ -69,12 +87,16 @@ def with_overrides(
     mavlink: list[str] | None = None,
     dvl: str | None = None,
     track: list[tuple[float, float]] | None = None,
+    sonar: str | None = None,
 ) -> AutopilotConfig:
     if mavlink is not None:
         config = dataclasses.replace(config, mavlink=dataclasses.replace(config.mavlink, endpoints=mavlink))
     if dvl is not None:
         parse_host_port(dvl, "--dvl")
         config = dataclasses.replace(config, dvl=dataclasses.replace(config.dvl, address=dvl))
+    if sonar is not None:
+        parse_host_port(sonar, "--sonar")
+        config = dataclasses.replace(config, sonar=dataclasses.replace(config.sonar, address=sonar))
     if track is not None:
         config = dataclasses.replace(config, mission=dataclasses.replace(config.mission, track=track))
     return config

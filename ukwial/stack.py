@@ -39,12 +39,14 @@ class Stack:
     truth_path: Path = field(init=False)
     dvl: str = field(init=False)
     mav_port: int = field(init=False)
+    sonar: str = field(init=False)
 
     def __post_init__(self) -> None:
         self.workdir.mkdir(parents=True, exist_ok=True)
         self.truth_path = self.workdir / "truth.jsonl"
         self.dvl = f"127.0.0.1:{free_port(socket.SOCK_STREAM)}"
         self.mav_port = free_port()
+        self.sonar = f"127.0.0.1:{free_port()}"
 
     def _spawn(self, args: list[str], log_name: str) -> subprocess.Popen[bytes]:
         with open(self.workdir / log_name, "w") as log:
@@ -66,6 +68,8 @@ class Stack:
                 str(self.truth_path),
                 "--dvl",
                 self.dvl,
+                "--sonar",
+                self.sonar,
             ],
             "sitl.log",
         )
@@ -84,6 +88,8 @@ class Stack:
                 self.can,
                 "--dvl",
                 self.dvl,
+                "--sonar",
+                self.sonar,
                 "--mavlink",
                 f"udpin:127.0.0.1:{self.mav_port}",
                 # Each stack its own mission, parameters and .tlog: nothing leaks between tests.
