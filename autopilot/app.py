@@ -226,6 +226,12 @@ class AutopilotApp:
         ]
         confirmed = self.tracker.step(own.stamp_s, dets)
         self.sweeps.append((own.stamp_s, len(dets), tuple(t.track_id for t in confirmed)))
+        log.debug(
+            "sweep t=%.1f dets=%s tracks=%s",
+            own.stamp_s,
+            [(round(d.range_m, 1), round(math.degrees(d.bearing_rad), 1), round(d.stamp_s, 1)) for d in dets],
+            [(t.track_id, t.confirmed, t.misses) for t in self.tracker.tracks],
+        )
         me = np.array([own.north_m, own.east_m, own.v_north_mps, own.v_east_mps])
         self.contacts = [estimate(t, me) for t in confirmed]
         for e in self.contacts:

@@ -51,6 +51,7 @@ class Detection:
 class TrackerParams:
     accel_noise_mps2: float = 0.02  # nearly-constant velocity: white acceleration, m/s^2 per sqrt(Hz)
     initial_speed_sigma_mps: float = 1.5
+    max_speed_mps: float = 2.0  # of any contact worth tracking underwater (the two-point speed gate)
     gate_probability: float = 0.999
     confirm_m: int = 4  # 3 of 5 lets clutter at one or two false echoes per scan form tracks
     confirm_n: int = 5
@@ -219,6 +220,13 @@ class Tracker:
             det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
             nis = (S[:, 1, 1] * y0 * y0 - (S[:, 0, 1] + S[:, 1, 0]) * y0 * y1 + S[:, 0, 0] * y1 * y1) / det
             ok = nis <= self.gate
+            if sum(t.hits) == 1:
+                # A track born from one detection has no velocity yet: also bound the speed its second
+                # detection implies, or a false echo's tentative track captures the real contact.
+                b = z[:, 1] + own[:, 2]
+                zn, ze = own[:, 0] + z[:, 0] * np.cos(b), own[:, 1] + z[:, 0] * np.sin(b)
+                reach = self.params.max_speed_mps * dt + 3.0 * np.sqrt(np.trace(P[:2, :2]) + r_var)
+                ok &= np.hypot(zn - t.x[0], ze - t.x[1]) <= reach
             cost[i, ok] = nis[ok] + np.log(det[ok])
         rows, cols = linear_sum_assignment(cost)
         return {int(i): int(j) for i, j in zip(rows, cols, strict=True) if cost[i, j] < big}

@@ -86,7 +86,7 @@ class SonarSpec:
     host: str = "127.0.0.1"
     port: int = 12345  # the Ethernet Ping360's UDP port
     beam_deg: float = 3.0  # two-way -3 dB beam width: 3 deg long-range class, 2 deg for a Ping360
-    false_echo_rate_per_ping: float = 0.01
+    false_echo_rate_per_ping: float = 0.002  # about one false echo in ten long-range sweeps
     reverberation_level: float = 10.0  # mean background intensity in counts (0-255)
     contact_level: float = 120.0  # mean echo of a -10 dB target after the sonar's TVG, counts
     speed_of_sound_mps: float = 1500.0
