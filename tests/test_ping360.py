@@ -1,0 +1,154 @@
+"""The Ping360-protocol client and detector: golden round trip with bluerobotics-ping, bad input counted
+per reason before anything reaches the tracker, CFAR on synthetic lines."""
+
+import math
+import socket
+
+import numpy as np
+import pytest
+from brping import definitions
+from brping.pingmessage import PingMessage, PingParser
+
+from drivers.ping360 import (
+    DetectorParams,
+    Ping,
+    Ping360Client,
+    Pose,
+    SonarProfile,
+    cfar,
+    cluster,
+    transducer_request,
+)
+from sitl.sonar import device_data
+
+
+def parse(data: bytes) -> PingMessage:
+    p = PingParser()
+    for b in data:
+        if p.parse_byte(b) == PingParser.NEW_MESSAGE:
+            return p.rx_msg
+    raise AssertionError("no message")
+
+
+def test_transducer_request_is_a_valid_ping360_message():
+    prof = SonarProfile()
+    m = parse(transducer_request(prof, -30))
+    assert m.message_id == definitions.PING360_TRANSDUCER
+    assert m.angle == 370 and m.transmit == 1 and m.number_of_samples == 1200
+    # 1200 samples over 120 m: 2 R / c / N = 133.3 us = 5333 ticks of 25 ns.
+    assert m.sample_period == 5333 and prof.sample_m == pytest.approx(0.1, abs=1e-3)
+
+
+class FakeSonar:
+    """A UDP peer on loopback that answers with whatever the test gives it."""
+
+    def __init__(self) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(2.0)
+        self.port = self.sock.getsockname()[1]
+
+    def request(self):
+        data, peer = self.sock.recvfrom(65535)
+        return parse(data), peer
+
+    def close(self):
+        self.sock.close()
+
+
+@pytest.fixture
+def rig():
+    sonar = FakeSonar()
+    client = Ping360Client("127.0.0.1", sonar.port)
+    yield sonar, client
+    client.close()
+    sonar.close()
+
+
+def pose(t):
+    return Pose(t, 0.0, 0.0, 0.0)
+
+
+def poll_until(client, t, n=50):
+    out = []
+    for _ in range(n):
+        pings, _ = client.poll(0.0, pose(t))
+        out += pings
+        if out:
+            break
+    return out
+
+
+def test_round_trip_and_bad_input_counted_per_reason(rig):
+    sonar, client = rig
+    client.poll(0.0, pose(1.0))
+    req, peer = sonar.request()
+    good = device_data(req.angle, bytes(1200), req)
+    # Garbage, a truncated frame, a corrupted checksum, an unexpected message, a wrong length.
+    sonar.sock.sendto(b"\x00\x01garbage", peer)
+    sonar.sock.sendto(good[:40], peer)
+    bad = bytearray(good)
+    bad[-1] ^= 0xFF
+    sonar.sock.sendto(bytes(bad), peer)
+    other = PingMessage(definitions.PING360_TRANSDUCER)
+    sonar.sock.sendto(bytes(other.pack_msg_data()), peer)
+    short = device_data(req.angle, bytes(100), req)
+    sonar.sock.sendto(short, peer)
+    pings = poll_until(client, 1.0)
+    assert pings == []
+    assert client.rejected["unexpected_message"] == 1
+    assert client.rejected["wrong_length"] == 1
+    assert client.rejected["bad_frame"] >= 1
+    # The next request (sent with the pose at t = 1.0) gets a good answer, and it comes through.
+    req, peer = sonar.request()
+    sonar.sock.sendto(device_data(req.angle, bytes(range(256)) * 4 + bytes(176), req), peer)
+    (ping,) = poll_until(client, 2.0)
+    assert ping.stamp_s == 1.0 and len(ping.samples) == 1200 and ping.samples[255] == 255
+    # That poll sent the next request with the pose at t = 2.0; answer it.
+    req, peer = sonar.request()
+    sonar.sock.sendto(device_data(req.angle, bytes(1200), req), peer)
+    (ping,) = poll_until(client, 1.5)  # ... and this poll's request carries an older pose
+    assert ping.stamp_s == 2.0
+    req, peer = sonar.request()
+    sonar.sock.sendto(device_data(req.angle, bytes(1200), req), peer)
+    assert poll_until(client, 1.6, n=20) == []
+    assert client.rejected["bad_pose"] == 1  # ping times out of order never reach the tracker
+
+
+def test_wrong_angle_and_unrequested_answers(rig):
+    sonar, client = rig
+    client.poll(0.0, pose(1.0))
+    req, peer = sonar.request()
+    wrong = device_data((req.angle + 7) % 400, bytes(1200), req)
+    sonar.sock.sendto(wrong, peer)
+    assert poll_until(client, 1.0, n=20) == []
+    assert client.rejected["wrong_angle"] == 1
+
+
+def line_with_echo(at_m, level, sample_m=0.1, n=1200, seed=0):
+    rng = np.random.default_rng(seed)
+    x = 10 * rng.rayleigh(1 / math.sqrt(math.pi / 2), n)
+    r = (np.arange(n) + 0.5) * sample_m
+    return x + level * np.exp(-0.5 * ((r - at_m) / 0.75) ** 2)
+
+
+def test_cfar_finds_the_echo_and_not_the_speckle():
+    ping = Ping(0.0, 0.1, line_with_echo(63.0, 120.0), 0.1, pose(0.0))
+    echoes = cfar(ping, DetectorParams())
+    assert len(echoes) == 1 and echoes[0].range_m == pytest.approx(63.0, abs=0.3)
+    quiet = Ping(0.0, 0.1, line_with_echo(63.0, 0.0, seed=4), 0.1, pose(0.0))
+    assert cfar(quiet, DetectorParams()) == []
+
+
+def test_clustering_joins_neighbouring_beams():
+    prof = SonarProfile()
+    step = prof.step_grad * 2 * math.pi / 400
+    echoes = []
+    for k, level in enumerate((60.0, 140.0, 70.0)):
+        ping = Ping(
+            float(k), 0.5 + k * step, line_with_echo(40.0 + 0.1 * k, level, seed=k), 0.1, pose(float(k))
+        )
+        echoes += cfar(ping, DetectorParams())
+    (d,) = cluster(echoes, prof, DetectorParams())
+    assert d.beams == 3 and d.bearing_rad == pytest.approx(0.5 + step, abs=0.3 * step)
+    assert d.range_m == pytest.approx(40.1, abs=0.3)
