@@ -22,7 +22,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from filterpy.kalman import ExtendedKalmanFilter
+from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
 from scipy.optimize import linear_sum_assignment
 from scipy.stats import chi2
 
@@ -52,6 +52,7 @@ class TrackerParams:
     accel_noise_mps2: float = 0.02  # nearly-constant velocity: white acceleration, m/s^2 per sqrt(Hz)
     initial_speed_sigma_mps: float = 1.5
     max_speed_mps: float = 2.0  # of any contact worth tracking underwater (the two-point speed gate)
+    filter: str = "ekf"  # or "ukf" (filterpy's UnscentedKalmanFilter, Merwe sigma points)
     gate_probability: float = 0.999
     confirm_m: int = 4  # 3 of 5 lets clutter at one or two false echoes per scan form tracks
     confirm_n: int = 5
@@ -62,6 +63,8 @@ class TrackerParams:
     def validate(self) -> None:
         if not 0 < self.gate_probability < 1 or self.confirm_m > self.confirm_n:
             raise ValueError("gate probability in (0, 1) and confirm_m <= confirm_n")
+        if self.filter not in ("ekf", "ukf"):
+            raise ValueError("filter must be ekf or ukf")
 
 
 def transition(dt: float, q: float) -> tuple[np.ndarray, np.ndarray]:
@@ -110,6 +113,24 @@ def initial_state(det: Detection, speed_sigma: float) -> tuple[np.ndarray, np.nd
     return np.array([n, e, 0.0, 0.0]), P
 
 
+def bearing_mean(sigmas: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Weighted mean of (range, bearing) sigma points, the bearing as a circular mean (UKF z_mean_fn)."""
+    r = float(np.dot(weights, sigmas[:, 0]))
+    b = math.atan2(float(np.dot(weights, np.sin(sigmas[:, 1]))), float(np.dot(weights, np.cos(sigmas[:, 1]))))
+    return np.array([r, b])
+
+
+def make_ukf() -> UnscentedKalmanFilter:
+    def fx(x: np.ndarray, dt: float) -> np.ndarray:
+        F, _ = transition(dt, 0.0)
+        return F @ x
+
+    points = MerweScaledSigmaPoints(4, alpha=0.5, beta=2.0, kappa=-1.0)
+    return UnscentedKalmanFilter(
+        dim_x=4, dim_z=2, dt=1.0, hx=None, fx=fx, points=points, residual_z=residual, z_mean_fn=bearing_mean
+    )
+
+
 class CovarianceError(ArithmeticError):
     """A covariance that stopped being finite, symmetric and positive definite."""
 
@@ -128,7 +149,7 @@ def check_covariance(P: np.ndarray) -> np.ndarray:
 @dataclass
 class Track:
     track_id: int
-    ekf: ExtendedKalmanFilter
+    ekf: ExtendedKalmanFilter | UnscentedKalmanFilter
     stamp_s: float
     hits: list[bool] = field(default_factory=list)  # per scan since birth, newest last
     confirmed: bool = False
@@ -166,8 +187,12 @@ class Tracker:
         if dt <= 0:
             return
         F, Q = transition(dt, self.params.accel_noise_mps2)
-        track.ekf.F, track.ekf.Q = F, Q
-        track.ekf.predict()
+        if isinstance(track.ekf, UnscentedKalmanFilter):
+            track.ekf.Q = Q
+            track.ekf.predict(dt=dt)
+        else:
+            track.ekf.F, track.ekf.Q = F, Q
+            track.ekf.predict()
         track.ekf.P = check_covariance(track.ekf.P)
         track.stamp_s = t_s
 
@@ -234,15 +259,16 @@ class Tracker:
     def update(self, track: Track, det: Detection) -> None:
         y, S = self._innovation(track, det)
         track.last_nis = float(y @ np.linalg.solve(S, y))  # from the prior innovation
-        track.ekf.update(
-            np.array([det.range_m, det.bearing_rad]),
-            jacobian,
-            measure,
-            R=noise(det),
-            args=(det,),
-            hx_args=(det,),
-            residual=residual,
-        )
+        z = np.array([det.range_m, det.bearing_rad])
+        if isinstance(track.ekf, UnscentedKalmanFilter):
+            # filterpy's UKF update is not in Joseph form and never symmetrises: check_covariance below.
+            # The sigma points must be those of the current state (predict may have been a no-op).
+            track.ekf.sigmas_f = track.ekf.points_fn.sigma_points(track.ekf.x, track.ekf.P)
+            track.ekf.update(z, R=noise(det), hx=lambda x: measure(x, det))
+        else:
+            track.ekf.update(
+                z, jacobian, measure, R=noise(det), args=(det,), hx_args=(det,), residual=residual
+            )
         try:
             track.ekf.P = check_covariance(track.ekf.P)
         except CovarianceError:
@@ -252,8 +278,9 @@ class Tracker:
             track.ekf.x, track.ekf.P = x0, P0
 
     def initiate(self, det: Detection) -> Track:
-        ekf = ExtendedKalmanFilter(dim_x=4, dim_z=2)
-        ekf.x, ekf.P = initial_state(det, self.params.initial_speed_sigma_mps)
+        ekf = make_ukf() if self.params.filter == "ukf" else ExtendedKalmanFilter(dim_x=4, dim_z=2)
+        x0, P0 = initial_state(det, self.params.initial_speed_sigma_mps)
+        ekf.x, ekf.P = x0, P0
         track = Track(self.next_id, ekf, det.stamp_s, hits=[True])
         self.next_id += 1
         return track

@@ -146,3 +146,33 @@ def test_covariance_stays_healthy_over_many_random_updates():
         P = track.cov
         assert np.all(np.isfinite(P)) and np.allclose(P, P.T)
         check_covariance(P)
+
+
+def test_ekf_and_ukf_agree_on_a_near_linear_case():
+    """Far contact, small noise: range-bearing is nearly linear there, so the two filters must agree."""
+    out = {}
+    for kind in ("ekf", "ukf"):
+        tracker = Tracker(TrackerParams(filter=kind))
+        track = tracker.initiate(det(800.0, 0.2, sr=0.5, sb=math.radians(0.2)))
+        for k in range(1, 6):
+            tracker.predict(track, 4.0 * k)
+            tracker.update(
+                track, det(800.0 - 4.0 * k, 0.2 + 1e-4 * k, t=4.0 * k, sr=0.5, sb=math.radians(0.2))
+            )
+        out[kind] = (track.x.copy(), track.cov.copy())
+    (xe, Pe), (xu, Pu) = out["ekf"], out["ukf"]
+    assert np.allclose(xe[:2], xu[:2], atol=0.05) and np.allclose(xe[2:], xu[2:], atol=0.005)
+    assert np.allclose(np.sqrt(np.diag(Pe)), np.sqrt(np.diag(Pu)), rtol=0.02)
+
+
+def test_ukf_tracker_converges_on_the_collision_course():
+    tracker = Tracker(TrackerParams(filter="ukf"))
+    run = simulate(tracker)
+    _, own, truth, confirmed = run[-1]
+    (track,) = confirmed
+    e = estimate(track, own)
+    assert abs(e.speed_mps - 1.0) < 3 * e.sigma["speed_mps"]
+    assert (
+        abs(math.remainder(e.course_rad - relative_kinematics(truth, own)[3], 2 * math.pi))
+        < 3 * e.sigma["course_rad"]
+    )

@@ -132,11 +132,11 @@ def gospa(estimates: list[np.ndarray], truths: list[np.ndarray], c: float = 10.0
     return float((total + c**p / 2 * unassigned) ** (1 / p))
 
 
-def one_run(seed: int, sc: BenchScenario) -> dict[str, Any]:
+def one_run(seed: int, sc: BenchScenario, params: TrackerParams | None = None) -> dict[str, Any]:
     """Our tracker on one run; the truth-originated track is followed from its first detection."""
     rng = np.random.default_rng(seed)
     path = trajectory(sc, rng)
-    tracker = Tracker()
+    tracker = Tracker(params or TrackerParams())
     err, nees, nis, gos = [], [], [], []
     confirmed_at = None
     ever_truth: set[int] = set()
@@ -237,8 +237,8 @@ def bound(sc: BenchScenario, truth: list[np.ndarray]) -> list[np.ndarray]:
     return [kinematics_bound(c, x, o) ** 2 for c, x, o in zip(covs, truth, own, strict=True)]
 
 
-def evaluate(sc: BenchScenario, runs: int, seed0: int) -> dict[str, Any]:
-    results = [one_run(seed0 + i, sc) for i in range(runs)]
+def evaluate(sc: BenchScenario, runs: int, seed0: int, params: TrackerParams | None = None) -> dict[str, Any]:
+    results = [one_run(seed0 + i, sc, params) for i in range(runs)]
     # The PCRLB is an expectation over trajectories: average the per-trajectory bounds.
     bounds = list(np.sqrt(np.mean([bound(sc, r["truth"]) for r in results], axis=0)))
     k0 = sc.converged_from
@@ -326,8 +326,8 @@ def many_contacts(n: int, scans: int, rng) -> list[list[Detection]]:
     return out
 
 
-def time_ours(scans: list[list[Detection]]) -> float:
-    tracker = Tracker()
+def time_ours(scans: list[list[Detection]], params: TrackerParams | None = None) -> float:
+    tracker = Tracker(params or TrackerParams())
     t0 = time.perf_counter()
     for dets in scans:
         tracker.step(dets[0].stamp_s, dets)
@@ -342,13 +342,18 @@ def run_tracking_bench(
     clean = evaluate(BenchScenario(), runs, seed)
     cluttered = evaluate(BenchScenario(p_detect=0.8, clutter_per_scan=2.0), runs, seed + 10_000)
     rng = np.random.default_rng(seed)
-    timing: dict[str, dict[str, float | None]] = {"ours": {}, "stonesoup": {}}
+    timing: dict[str, dict[str, float | None]] = {"ours": {}, "stonesoup": {}}  # ours: the EKF
     from ukwial import bench_stonesoup
 
+    ukf = TrackerParams(filter="ukf")
+    timing["ours_ukf"] = {}
     for n in contact_counts:
         scans = many_contacts(n, 20, rng)
         timing["ours"][str(n)] = round(time_ours(scans), 3)
+        timing["ours_ukf"][str(n)] = round(time_ours(scans, ukf), 3)
         timing["stonesoup"][str(n)] = bench_stonesoup.time_per_scan(scans)
+    # The filter choice: the UKF on the same clean runs, beside the EKF.
+    ukf_clean = evaluate(BenchScenario(), runs, seed, ukf)
     result = {
         "runs": runs,
         "seed": seed,
@@ -359,6 +364,8 @@ def run_tracking_bench(
         "anees_in_band_fraction": clean["anees_in_band_fraction"],
         "anis_in_band_fraction": clean["anis_in_band_fraction"],
         "ms_per_scan": timing,
+        "ukf_rmse_over_sqrt_pcrlb_clean": ukf_clean["rmse_over_sqrt_pcrlb"],
+        "ukf_anees_in_band_fraction": ukf_clean["anees_in_band_fraction"],
         "clean": clean,
         "cluttered": cluttered,
         "wall_s": round(time.perf_counter() - t0, 1),
