@@ -354,6 +354,8 @@ def run_tracking_bench(
         timing["stonesoup"][str(n)] = bench_stonesoup.time_per_scan(scans)
     # The filter choice: the UKF on the same clean runs, beside the EKF.
     ukf_clean = evaluate(BenchScenario(), runs, seed, ukf)
+    versus = accuracy_against_stonesoup(runs, seed)
+    swaps = crossing_swaps(max(10, runs // 2), seed + 20_000)
     result = {
         "runs": runs,
         "seed": seed,
@@ -366,6 +368,8 @@ def run_tracking_bench(
         "ms_per_scan": timing,
         "ukf_rmse_over_sqrt_pcrlb_clean": ukf_clean["rmse_over_sqrt_pcrlb"],
         "ukf_anees_in_band_fraction": ukf_clean["anees_in_band_fraction"],
+        "versus_stonesoup": versus,
+        "crossing_track_swaps": swaps,
         "clean": clean,
         "cluttered": cluttered,
         "wall_s": round(time.perf_counter() - t0, 1),
@@ -419,3 +423,74 @@ def _plot(out: Path, clean: dict[str, Any], sc: BenchScenario) -> None:
     fig.suptitle("Tracker RMSE against the posterior Cramer-Rao bound (clean case)")
     fig.savefig(out / "rmse_vs_pcrlb.png", dpi=100, bbox_inches="tight")
     plt.close(fig)
+
+
+def crossing_swaps(runs: int, seed: int, params: TrackerParams | None = None) -> dict[str, float]:
+    """Two contacts crossing ahead (X pattern, 0.5 m/s each, meeting 35 m ahead at t = 60 s): how often
+    a confirmed track changes from one contact to the other (a swap), by nearest-truth assignment."""
+    sc = BenchScenario()
+    swaps = 0
+    for i in range(runs):
+        rng = np.random.default_rng(seed + i)
+        tracker = Tracker(params or TrackerParams())
+        owner: dict[int, int] = {}
+        for k in range(40):
+            t = k * sc.period_s
+            own = own_state(t)
+            truths = [
+                contact_state(t, start=(100.0, -30.0), course_deg=100.0, speed=0.5),
+                contact_state(t, start=(100.0, 30.0), course_deg=260.0, speed=0.5),
+            ]
+            dets = [d for x in truths if (d := detect(x, own, t, sc, rng)) is not None]
+            rng.shuffle(dets)
+            for tr in tracker.step(t, dets):
+                j = int(np.argmin([np.hypot(*(tr.x[:2] - x[:2])) for x in truths]))
+                if np.hypot(*(tr.x[:2] - truths[j][:2])) > 5.0:
+                    continue  # too far from both to say which it is
+                if owner.setdefault(tr.track_id, j) != j:
+                    swaps += 1
+                    owner[tr.track_id] = j
+    return {"runs": runs, "swaps": swaps, "swaps_per_run": round(swaps / runs, 3)}
+
+
+def accuracy_against_stonesoup(runs: int, seed: int) -> dict[str, Any]:
+    """The clean runs' detections through both trackers: mean GOSPA per scan after convergence, and the
+    position RMSE of the track nearest the truth."""
+    from ukwial import bench_stonesoup
+
+    sc = BenchScenario()
+    ours_g, ss_g, ours_e, ss_e = [], [], [], []
+    for i in range(runs):
+        rng = np.random.default_rng(seed + i)
+        path = trajectory(sc, rng)
+        scans, truths = [], []
+        for k in range(sc.scans):
+            t = k * sc.period_s
+            own = own_state(t)
+            d = detect(path[k], own, t, sc, rng)
+            scans.append([d] if d is not None else [])
+            truths.append(path[k] if d is not None else None)
+        ss_tracks = bench_stonesoup.track_states(scans, sc.period_s)
+        if ss_tracks is None:
+            return {"stonesoup": None}
+        tracker = Tracker()
+        for k, dets in enumerate(scans):
+            ours = [tr.x for tr in tracker.step(k * sc.period_s, dets)]
+            if k < sc.converged_from or truths[k] is None:
+                continue
+            g = [truths[k]]
+            ours_g.append(gospa(ours, g))
+            ss_g.append(gospa(ss_tracks[k], g))
+            for est, sink in ((ours, ours_e), (ss_tracks[k], ss_e)):
+                if est:
+                    sink.append(min(float(np.hypot(*(e[:2] - truths[k][:2]))) for e in est))
+    return {
+        "gospa_mean_m": {
+            "ours": round(float(np.mean(ours_g)), 3),
+            "stonesoup": round(float(np.mean(ss_g)), 3),
+        },
+        "position_rmse_m": {
+            "ours": round(float(np.sqrt(np.mean(np.square(ours_e)))), 3),
+            "stonesoup": round(float(np.sqrt(np.mean(np.square(ss_e)))), 3),
+        },
+    }
