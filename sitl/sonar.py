@@ -2,10 +2,13 @@
 
 Each ``transducer`` request (angle in gradians, 0 = bow, clockwise; sample period in 25 ns ticks;
 number of samples) is answered with a ``device_data`` message of intensity samples, sent no earlier
-than the echo's round trip 2R/c of simulated time after the request. Intensities: volume
-reverberation (Rayleigh speckle about ``reverberation_level``), each contact inside the beam as a
-pulse at its range (Gaussian beam pattern, target strength relative to -10 dB, Rayleigh speckle; the
-sonar's time-varied gain is taken to compensate spreading), and occasional false echoes.
+than the echo's round trip 2R/c of simulated time after the request. An ``auto_transmit`` request
+starts the device's own scan (start to stop angle in ``num_steps`` gradians, ``delay`` ms between
+pings, answered with ``auto_device_data``) until ``motor_off`` or a ``transducer`` request.
+Intensities: volume reverberation (Rayleigh speckle about ``reverberation_level``), each contact
+inside the beam as a pulse at its range (Gaussian beam pattern, target strength relative to -10 dB,
+Rayleigh speckle; the sonar's time-varied gain is taken to compensate spreading), and occasional
+false echoes.
 """
 
 from __future__ import annotations
@@ -82,6 +85,31 @@ def echo_line(
     return np.clip(line, 0, 255).astype(np.uint8)
 
 
+def auto_device_data(angle: int, samples: bytes, request: Any) -> bytes:
+    m = PingMessage(definitions.PING360_AUTO_DEVICE_DATA)
+    m.mode = 1
+    m.gain_setting = request.gain_setting
+    m.angle = angle
+    m.transmit_duration = request.transmit_duration
+    m.sample_period = request.sample_period
+    m.transmit_frequency = request.transmit_frequency
+    m.start_angle, m.stop_angle = request.start_angle, request.stop_angle
+    m.num_steps, m.delay = request.num_steps, request.delay
+    m.number_of_samples = len(samples)
+    m.data = bytearray(samples)
+    m.data_length = len(samples)
+    m.src_device_id, m.dst_device_id = 2, 0
+    return bytes(m.pack_msg_data())
+
+
+@dataclass
+class AutoScan:
+    request: Any
+    peer: tuple[str, int]
+    angle: int
+    next_s: float
+
+
 @dataclass
 class Pending:
     due_s: float
@@ -96,6 +124,7 @@ class SonarServer:
     spec: SonarSpec
     rng: np.random.Generator
     pending: list[Pending] = field(default_factory=list)
+    auto: AutoScan | None = None
     rejected: int = 0
     pings: int = 0
     _sock: socket.socket | None = None
@@ -126,6 +155,7 @@ class SonarServer:
             for b in data:
                 if parser.parse_byte(b) == PingParser.NEW_MESSAGE:
                     self._request(parser.rx_msg, peer, t_s, own, contacts)
+        self._auto_step(t_s, own, contacts)
         due = [p for p in self.pending if p.due_s <= t_s]
         self.pending = [p for p in self.pending if p.due_s > t_s]
         for p in due:
@@ -137,21 +167,65 @@ class SonarServer:
     def _request(
         self, msg: Any, peer: tuple[str, int], t_s: float, own: np.ndarray, contacts: list[ContactState]
     ) -> None:
-        if msg.message_id != definitions.PING360_TRANSDUCER or not msg.transmit:
-            self.rejected += 1  # only transducer requests are served here
+        if msg.message_id == definitions.PING360_AUTO_TRANSMIT:
+            if not 10 <= msg.number_of_samples <= 1200 or msg.sample_period < 80 or not msg.num_steps:
+                self.rejected += 1
+                return
+            self.auto = AutoScan(msg, peer, int(msg.start_angle) % GRADIANS, t_s)
             return
+        if msg.message_id == definitions.PING360_MOTOR_OFF:
+            self.auto = None
+            return
+        self.auto = None  # a single transducer request ends an automatic scan, as on the device
+        self._ping(msg, peer, t_s, own, contacts, int(msg.angle), definitions.PING360_DEVICE_DATA)
+
+    def _ping(
+        self,
+        msg: Any,
+        peer: tuple[str, int],
+        t_s: float,
+        own: np.ndarray,
+        contacts: list[ContactState],
+        angle: int,
+        reply_id: int,
+    ) -> float:
+        """Compute one ping's echo line and queue its reply; returns the round trip, s."""
         n = int(msg.number_of_samples)
-        if not 10 <= n <= 1200 or msg.sample_period < 80 or not 0 <= msg.angle < GRADIANS:
-            self.rejected += 1
-            return
+        if reply_id == definitions.PING360_DEVICE_DATA and (
+            msg.message_id != definitions.PING360_TRANSDUCER
+            or not msg.transmit
+            or not 10 <= n <= 1200
+            or msg.sample_period < 80
+            or not 0 <= angle < GRADIANS
+        ):
+            self.rejected += 1  # an unknown request, or one with parameters the device refuses
+            return 0.0
         c = self.spec.speed_of_sound_mps
         sample_m = msg.sample_period * TICK_S * c / 2
         pulse_m = max(msg.transmit_duration * 1e-6 * c / 2, sample_m)
-        angle_rad = msg.angle * 2 * math.pi / GRADIANS
+        angle_rad = angle * 2 * math.pi / GRADIANS
         line = echo_line(angle_rad, n, sample_m, own, contacts, self.spec, self.rng, pulse_m)
         round_trip = 2 * n * sample_m / c
-        self.pending.append(Pending(t_s + round_trip, peer, device_data(int(msg.angle), line.tobytes(), msg)))
+        packet = (
+            device_data(angle, line.tobytes(), msg)
+            if reply_id == definitions.PING360_DEVICE_DATA
+            else auto_device_data(angle, line.tobytes(), msg)
+        )
+        self.pending.append(Pending(t_s + round_trip, peer, packet))
         self.pings += 1
+        return round_trip
+
+    def _auto_step(self, t_s: float, own: np.ndarray, contacts: list[ContactState]) -> None:
+        a = self.auto
+        if a is None or t_s < a.next_s:
+            return
+        m = a.request
+        rtt = self._ping(m, a.peer, t_s, own, contacts, a.angle, definitions.PING360_AUTO_DEVICE_DATA)
+        a.next_s = t_s + rtt + m.delay * 1e-3
+        start, stop, step = int(m.start_angle), int(m.stop_angle), int(m.num_steps)
+        a.angle = (a.angle + step) % GRADIANS
+        if (stop - start) % GRADIANS and (a.angle - start) % GRADIANS > (stop - start) % GRADIANS:
+            a.angle = start % GRADIANS  # wrap back to the sector's start (a full circle never wraps)
 
     def close(self) -> None:
         if self._sock is not None:
