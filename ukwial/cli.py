@@ -103,6 +103,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
         run_tracking_bench(Path(args.out), runs=args.runs, seed=args.seed)
         return 0
+    if args.what == "covariance":
+        from ukwial.bench_covariance import run_covariance_bench
+
+        run_covariance_bench(Path(args.out), updates=args.updates)
+        return 0
     if args.what == "mavlink":
         from ukwial.bench import run_mavlink_bench
 
@@ -153,7 +158,8 @@ def parser() -> argparse.ArgumentParser:
     d.set_defaults(func=_cmd_demo)
 
     b = sub.add_parser("bench", help="benchmarks")
-    b.add_argument("what", choices=["loop", "mavlink", "tracking"])
+    b.add_argument("what", choices=["loop", "mavlink", "tracking", "covariance"])
+    b.add_argument("--updates", type=int, default=1_000_000, help="covariance: random filter updates")
     b.add_argument("--runs", type=int, default=100, help="tracking: Monte Carlo runs")
     b.add_argument("--seed", type=int, default=1, help="tracking: first seed")
     b.add_argument("--out", required=True)
