@@ -181,6 +181,10 @@ class AutopilotApp:
             self.core._event("AHRS back")
         if self.sonar is not None:
             self._sonar_step(own)
+            me = np.array([own.north_m, own.east_m, own.v_north_mps, own.v_east_mps])
+            q = self.config.tracker.accel_noise_mps2
+            # Between sweeps the contacts move on: predict each confirmed track to this cycle.
+            self.core.contacts = [estimate(t, me, own.stamp_s, q) for t in self.tracker.tracks if t.confirmed]
         out = self.core.step(own, own.stamp_s)
         self.can_port.broadcast(raw_command(out.esc_commands), PRIORITY_HIGH)
         self.cycles += 1

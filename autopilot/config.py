@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from autopilot.avoidance.constrain import AvoidanceParams
 from autopilot.control import ControlParams
 from autopilot.guidance import GuidanceParams
 from autopilot.vehicle import CoreParams, FailsafeParams
@@ -126,6 +127,7 @@ class AutopilotConfig:
     origin: OriginSection = field(default_factory=OriginSection)
     sonar: SonarSection = field(default_factory=SonarSection)
     tracker: TrackerParams = field(default_factory=TrackerParams)
+    avoidance: AvoidanceParams = field(default_factory=AvoidanceParams)
     storage: StorageSection = field(default_factory=StorageSection)
 
     @classmethod
@@ -139,4 +141,5 @@ class AutopilotConfig:
             control=self.control,
             guidance=self.guidance,
             failsafe=self.failsafe,
+            avoidance=self.avoidance,
         )

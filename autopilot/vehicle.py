@@ -17,12 +17,15 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.allocation import Allocation, Allocator
+from autopilot.avoidance.constrain import AvoidanceParams, Constraint, Threat, constrain
+from autopilot.avoidance.geometry import Encounter
 from autopilot.control import Controller, ControlParams, Demand, wrap
 from autopilot.guidance import GuidanceParams, TrackGuidance
 from autopilot.modes import MODES, Mode
 from autopilot.setpoint import Setpoint, SetpointError, from_mavlink, velocity_setpoint
 from drivers.thrusters import ESC_COUNT, ThrusterLayout, thrust_to_command
 from estimation.navigation import OwnShip
+from estimation.tracker import ContactEstimate
 
 log = logging.getLogger(__name__)
 
@@ -53,6 +56,7 @@ class CoreParams:
     guidance: GuidanceParams = field(default_factory=GuidanceParams)
     failsafe: FailsafeParams = field(default_factory=FailsafeParams)
     layout: ThrusterLayout = field(default_factory=ThrusterLayout)
+    avoidance: AvoidanceParams = field(default_factory=AvoidanceParams)
 
 
 @dataclass(frozen=True)
@@ -65,6 +69,7 @@ class CycleOutput:
     setpoint: Setpoint | None
     cross_track_m: float | None
     leg_index: int | None
+    avoidance: Constraint | None = None
 
 
 @dataclass
@@ -119,6 +124,9 @@ class VehicleCore:
         self._base_cruise_mps = params.guidance.cruise_speed_mps
         self.start_index = 0
         self.yaw_target_rad: float | None = None  # CONDITION_YAW in GUIDED
+        self.contacts: list[ContactEstimate] = []  # confirmed contacts, refreshed by the shell each cycle
+        self._avoiding: tuple[int, ...] = ()
+        self._avoid_course = 0.0
         self.own: OwnShip | None = None
         self.events: list[tuple[int, str]] = []  # (MAV_SEVERITY, text) for STATUSTEXT
         self.reached: list[int] = []
@@ -138,6 +146,9 @@ class VehicleCore:
         self._base_cruise_mps = params.guidance.cruise_speed_mps
         self.start_index = 0
         self.yaw_target_rad: float | None = None  # CONDITION_YAW in GUIDED
+        self.contacts: list[ContactEstimate] = []  # confirmed contacts, refreshed by the shell each cycle
+        self._avoiding: tuple[int, ...] = ()
+        self._avoid_course = 0.0
         self._base_cruise_mps = params.guidance.cruise_speed_mps
 
     def set_track(self, points: list[tuple[float, float]]) -> None:
@@ -355,6 +366,30 @@ class VehicleCore:
         )
 
     # ---- the control cycle --------------------------------------------------------------------
+    def _avoid(self, course_rad: float, speed_mps: float) -> tuple[float, float, Constraint]:
+        """Constrain guidance's course by the contacts; stop when no course keeps D_b (speed as control)."""
+        p = self.params.avoidance
+        threats = [
+            Threat(
+                Encounter(e.distance_m, e.bearing_rad, e.speed_mps, e.course_rad),
+                p.safe_distance_m + p.sigma_k * e.sigma["cpa_m"],
+                e.track_id,
+            )
+            for e in self.contacts
+        ]
+        c = constrain(course_rad, speed_mps, threats, p, self._avoid_course if self._avoiding else None)
+        self._avoid_course = c.course_rad
+        if c.threats != self._avoiding:
+            if c.threats:
+                cpas = ", ".join(f"{i}: {c.predicted_cpa_m.get(i, float('nan')):.0f} m" for i in c.threats)
+                self._event(f"Avoiding {cpas}; course {math.degrees(c.course_rad) % 360:.0f}")
+            else:
+                self._event("Contacts clear: back to the track")
+            self._avoiding = c.threats
+        if c.no_admissible_course:
+            return course_rad, 0.0, c
+        return c.course_rad, speed_mps, c
+
     def _hold_demand(self, own: OwnShip) -> Demand:
         if self.hold is None:
             self.hold = HoldTarget(own.north_m, own.east_m, own.heading_rad)
@@ -389,6 +424,7 @@ class VehicleCore:
         self.own = own
         setpoint: Setpoint | None = None
         demand: Demand | None = None
+        avoid: Constraint | None = None
         cross = leg = None
         wrench = np.zeros(3)
         if self.mode in (Mode.AUTO, Mode.GUIDED, Mode.POSHOLD) and not own.healthy:
@@ -409,8 +445,9 @@ class VehicleCore:
                 demand = self._hold_demand(own)
             else:
                 cross, leg = g.cross_track_m, g.leg_index
+                course, speed, avoid = self._avoid(g.course_rad, g.speed_mps)
                 msg = velocity_setpoint(
-                    surge_mps=g.speed_mps, heading_rad=g.course_rad, target_system=self.params.system_id
+                    surge_mps=speed, heading_rad=course, target_system=self.params.system_id
                 )
                 setpoint = from_mavlink(msg, now_s)
                 demand = self._setpoint_demand(setpoint, own)
@@ -459,7 +496,7 @@ class VehicleCore:
         if not self.armed:
             self.controller.reset(own.u_mps, own.v_mps, own.yaw_rate_radps)
             alloc = self.allocator.allocate(np.zeros(3))
-            return CycleOutput(now_s, [0] * ESC_COUNT, alloc, wrench, demand, setpoint, cross, leg)
+            return CycleOutput(now_s, [0] * ESC_COUNT, alloc, wrench, demand, setpoint, cross, leg, avoid)
         if self.mode == Mode.MANUAL:
             pilot = self._pilot(now_s)
             lay = self.params.layout
@@ -478,4 +515,4 @@ class VehicleCore:
         commands = [0] * ESC_COUNT
         for t, f in zip(self.params.layout.thrusters, alloc.thrust_n, strict=True):
             commands[t.esc_index] = thrust_to_command(float(f), self.params.layout)
-        return CycleOutput(now_s, commands, alloc, wrench, demand, setpoint, cross, leg)
+        return CycleOutput(now_s, commands, alloc, wrench, demand, setpoint, cross, leg, avoid)

@@ -385,11 +385,22 @@ def kinematics_jacobian(x: np.ndarray, own: np.ndarray, eps: float = 1e-6) -> np
     return J
 
 
-def estimate(track: Track, own: np.ndarray) -> ContactEstimate:
-    k = relative_kinematics(track.x, own)
-    J = kinematics_jacobian(track.x, own)
-    cov = J @ track.cov @ J.T
+def estimate(
+    track: Track, own: np.ndarray, t_s: float | None = None, accel_noise: float = 0.0
+) -> ContactEstimate:
+    """The contact seen from ``own`` (n, e, vn, ve); predicted to ``t_s`` when given (between sweeps)."""
+    x, P = track.x, track.cov
+    if t_s is not None and t_s > track.stamp_s:
+        F, Q = transition(t_s - track.stamp_s, accel_noise)
+        x, P = F @ x, F @ P @ F.T + Q
+    k = relative_kinematics(x, own)
+    J = kinematics_jacobian(x, own)
+    cov = J @ P @ J.T
     sig = {name: float(math.sqrt(max(cov[i, i], 0.0))) for i, name in enumerate(KINEMATICS)}
     return ContactEstimate(
-        track.track_id, track.stamp_s, *(float(v) for v in k), sigma=sig, quality=track.quality()
+        track.track_id,
+        track.stamp_s if t_s is None else max(t_s, track.stamp_s),
+        *(float(v) for v in k),
+        sigma=sig,
+        quality=track.quality(),
     )

@@ -3,6 +3,7 @@ client and detector, the tracker, and AIS_VESSEL / COLLISION for ground stations
 
 import math
 
+from autopilot.avoidance.constrain import AvoidanceParams
 from autopilot.config import AutopilotConfig
 from sitl.scenario import Scenario, packaged_scenario
 from ukwial.demo import InProcessLoop
@@ -16,7 +17,9 @@ def in_sector(truth, half_sector_deg=60.0, range_m=120.0) -> bool:
 
 
 def test_p1_contact_confirmed_within_5_scans_and_converges():
-    loop = InProcessLoop(Scenario.load(packaged_scenario("p1")), AutopilotConfig())
+    # Avoidance off: this is about estimation on the collision course itself.
+    config = AutopilotConfig(avoidance=AvoidanceParams(enabled=False))
+    loop = InProcessLoop(Scenario.load(packaged_scenario("p1")), config)
     try:
         loop.start_auto()
         loop.run_until(125.0)

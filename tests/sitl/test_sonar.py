@@ -14,8 +14,11 @@ P1 = ROOT / "sitl" / "scenarios" / "p1.toml"
 SCAN_S = 8.1  # long-range profile: 45 pings of 120 m (0.16 s round trip, 50 Hz ticks)
 
 
-def test_p1_contact_reaches_the_ground_station(stack_factory):
+def test_p1_contact_reaches_the_ground_station(stack_factory, tmp_path):
     stack = stack_factory(lockstep=True, scenario=P1)
+    # Avoidance off: the collision course itself is what the estimates are checked on.
+    stack.config = tmp_path / "no-avoidance.toml"
+    stack.config.write_text("[avoidance]\nenabled = false\n")
     gcs = stack.start()
     stack.wait_sim_time(3.0, 60)
     assert gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mavlink.MAV_RESULT_ACCEPTED
