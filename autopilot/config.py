@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -10,6 +11,7 @@ from autopilot.control import ControlParams
 from autopilot.guidance import GuidanceParams
 from autopilot.vehicle import CoreParams, FailsafeParams
 from drivers.config import CanSpec, from_mapping, load_toml, parse_host_port
+from drivers.ping360 import SonarProfile
 from estimation.navigation import NavigationParams
 from estimation.tracker import TrackerParams
 
@@ -92,6 +94,12 @@ class SonarSection:
     enabled: bool = True
     address: str = "127.0.0.1:12345"
     profile: str = "long-range"  # or "ping360"
+    # Overrides of the profile's scan; 0 (or -1 for the gain) keeps the profile's value.
+    range_m: float = 0.0
+    half_sector_deg: float = 0.0
+    step_grad: int = 0
+    samples: int = 0
+    gain_setting: int = -1  # 0 low, 1 normal, 2 high
     range_sigma_m: float = 0.3
     bearing_sigma_deg: float = 1.0
     heading_sigma_deg: float = 0.2
@@ -106,6 +114,30 @@ class SonarSection:
             or self.heading_sigma_deg < 0
         ):
             raise ValueError("sonar sigmas and the alert distance must be positive")
+        if (
+            not 0 <= self.range_m <= 300
+            or not 0 <= self.half_sector_deg <= 180
+            or not 0 <= self.step_grad <= 40
+        ):
+            raise ValueError(
+                "sonar range 0-300 m, half sector 0-180 deg, step 0-40 gradians (0: the profile's)"
+            )
+        if not (self.samples == 0 or 10 <= self.samples <= 1200) or not -1 <= self.gain_setting <= 2:
+            raise ValueError("sonar samples 10-1200 (0: the profile's), gain_setting -1..2")
+
+    def scan_profile(self) -> SonarProfile:
+        """The named profile with the overrides applied."""
+        p = SonarProfile.named(self.profile)
+        pairs = (
+            ("range_m", self.range_m),
+            ("half_sector_deg", self.half_sector_deg),
+            ("step_grad", self.step_grad),
+            ("samples", self.samples),
+        )
+        changes: dict[str, float | int] = {k: v for k, v in pairs if v}
+        if self.gain_setting >= 0:
+            changes["gain_setting"] = self.gain_setting
+        return dataclasses.replace(p, **changes)
 
 
 @dataclass(frozen=True)

@@ -144,12 +144,6 @@ class VehicleCore:
         if self.cruise_speed_mps == self._base_cruise_mps:
             self.cruise_speed_mps = params.guidance.cruise_speed_mps
         self._base_cruise_mps = params.guidance.cruise_speed_mps
-        self.start_index = 0
-        self.yaw_target_rad: float | None = None  # CONDITION_YAW in GUIDED
-        self.contacts: list[ContactEstimate] = []  # confirmed contacts, refreshed by the shell each cycle
-        self._avoiding: tuple[int, ...] = ()
-        self._avoid_course = 0.0
-        self._base_cruise_mps = params.guidance.cruise_speed_mps
 
     def set_track(self, points: list[tuple[float, float]]) -> None:
         """A new preset track (a mission upload). In AUTO the vehicle starts it from where it is."""

@@ -32,8 +32,7 @@ TICK_S = 25e-9  # Ping360 sample period unit
 GRADIANS = 400
 
 
-def device_data(angle: int, samples: bytes, request: Any) -> bytes:
-    m = PingMessage(definitions.PING360_DEVICE_DATA)
+def _fill(m: PingMessage, angle: int, samples: bytes, request: Any) -> bytes:
     m.mode = 1
     m.gain_setting = request.gain_setting
     m.angle = angle
@@ -45,6 +44,19 @@ def device_data(angle: int, samples: bytes, request: Any) -> bytes:
     m.data_length = len(samples)
     m.src_device_id, m.dst_device_id = 2, 0
     return bytes(m.pack_msg_data())
+
+
+def device_data(angle: int, samples: bytes, request: Any) -> bytes:
+    """The answer to a ``transducer`` request."""
+    return _fill(PingMessage(definitions.PING360_DEVICE_DATA), angle, samples, request)
+
+
+def auto_device_data(angle: int, samples: bytes, request: Any) -> bytes:
+    """One ping of an ``auto_transmit`` scan: device_data plus the scan's own settings."""
+    m = PingMessage(definitions.PING360_AUTO_DEVICE_DATA)
+    m.start_angle, m.stop_angle = request.start_angle, request.stop_angle
+    m.num_steps, m.delay = request.num_steps, request.delay
+    return _fill(m, angle, samples, request)
 
 
 def echo_line(
@@ -83,23 +95,6 @@ def echo_line(
         r = rng.uniform(2.0, ranges[-1])
         line += spec.contact_level * rng.uniform(0.5, 1.2) * np.exp(-0.5 * ((ranges - r) / pulse_m) ** 2)
     return np.clip(line, 0, 255).astype(np.uint8)
-
-
-def auto_device_data(angle: int, samples: bytes, request: Any) -> bytes:
-    m = PingMessage(definitions.PING360_AUTO_DEVICE_DATA)
-    m.mode = 1
-    m.gain_setting = request.gain_setting
-    m.angle = angle
-    m.transmit_duration = request.transmit_duration
-    m.sample_period = request.sample_period
-    m.transmit_frequency = request.transmit_frequency
-    m.start_angle, m.stop_angle = request.start_angle, request.stop_angle
-    m.num_steps, m.delay = request.num_steps, request.delay
-    m.number_of_samples = len(samples)
-    m.data = bytearray(samples)
-    m.data_length = len(samples)
-    m.src_device_id, m.dst_device_id = 2, 0
-    return bytes(m.pack_msg_data())
 
 
 @dataclass

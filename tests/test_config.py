@@ -51,3 +51,14 @@ def test_broken_scenario_is_a_clear_error(tmp_path):
         Scenario.load(write(tmp_path, "[sim]\nphysics_dt_s = 0.5\n"))
     with pytest.raises(ConfigError, match="cannot read"):
         Scenario.load(tmp_path / "missing.toml")
+
+
+def test_sonar_scan_overrides(tmp_path):
+    cfg = AutopilotConfig.load(
+        write(tmp_path, "[sonar]\nprofile = 'ping360'\nrange_m = 30.0\nsamples = 600\n")
+    )
+    prof = cfg.sonar.scan_profile()
+    assert (prof.range_m, prof.samples, prof.half_sector_deg) == (30.0, 600, 45.0)
+    assert prof.sample_m == pytest.approx(0.05, abs=1e-3)  # 30 m over 600 samples
+    with pytest.raises(ConfigError, match="samples"):
+        AutopilotConfig.load(write(tmp_path, "[sonar]\nsamples = 5000\n"))

@@ -103,3 +103,13 @@ def test_navigation_loss_drops_auto_to_stabilize():
     result(core, cmd(mavlink.MAV_CMD_DO_SET_MODE, 1, Mode.AUTO))
     core.step(own(0.1, healthy=False), 0.1)
     assert core.mode == Mode.STABILIZE
+
+
+def test_apply_params_keeps_mission_and_avoidance_state():
+    core = VehicleCore(CoreParams(), [(10.0, 0.0), (20.0, 0.0)])
+    core.step(own(), 0.0)
+    core.set_current(1)
+    core.contacts = ["sentinel"]  # type: ignore[list-item]
+    core._avoiding = (3,)
+    core.apply_params(CoreParams())
+    assert core.start_index == 1 and core.contacts == ["sentinel"] and core._avoiding == (3,)

@@ -15,7 +15,7 @@ from drivers.canbus import DroneCANPort, open_bus
 from drivers.config import CanSpec, parse_host_port
 from drivers.dvl import DvlClient
 from drivers.mavlink_port import open_endpoint
-from drivers.ping360 import Ping360Client, SonarProfile
+from drivers.ping360 import Ping360Client
 from drivers.tlog import TlogWriter
 from sitl.devices import DvlServer
 from sitl.model import VehicleModel
@@ -75,7 +75,7 @@ def build_autopilot(
     sonar = None
     if config.sonar.enabled:
         s_host, s_port = parse_host_port(config.sonar.address, "sonar.address")
-        sonar = Ping360Client(s_host, s_port, SonarProfile.named(config.sonar.profile))
+        sonar = Ping360Client(s_host, s_port, config.sonar.scan_profile())
     return AutopilotApp(
         config, port_can, DvlClient(host, port), router, state, sonar=sonar, track_forced=track_forced
     )
