@@ -36,6 +36,7 @@ class ParamSpec:
     minimum: float
     maximum: float
     summary: str
+    choices: tuple[str, ...] = ()  # an INT32 that indexes these strings (a string-valued config key)
 
 
 PARAMS: tuple[ParamSpec, ...] = (
@@ -90,6 +91,20 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec(
         "NAV_DVL_TIMEOUT", "navigation", "max_dvl_age_s", REAL32, 0.1, 30, "no DVL: position unhealthy, s"
     ),
+    ParamSpec("AVD_ENABLE", "avoidance", "enabled", INT32, 0, 1, "collision avoidance on (1) or off (0)"),
+    ParamSpec("AVD_DB", "avoidance", "safe_distance_m", REAL32, 2, 200, "safe distance D_b, m"),
+    ParamSpec(
+        "AVD_PASSING",
+        "avoidance",
+        "passing",
+        INT32,
+        0,
+        2,
+        "0 astern, 1 ahead, 2 fastest",
+        ("astern", "ahead", "fastest"),
+    ),
+    ParamSpec("AVD_SIGMA_K", "avoidance", "sigma_k", REAL32, 0, 5, "D_b inflation, sigmas of the CPA"),
+    ParamSpec("AVD_ALERT_DIST", "sonar", "alert_distance_m", REAL32, 5, 500, "COLLISION alert distance, m"),
 )
 BY_NAME = {p.name: p for p in PARAMS}
 assert all(len(p.name) <= 16 for p in PARAMS)
@@ -100,7 +115,10 @@ class ParamError(ValueError):
 
 
 def get(config: Any, spec: ParamSpec) -> float:
-    return float(getattr(getattr(config, spec.section), spec.key))
+    value = getattr(getattr(config, spec.section), spec.key)
+    if spec.choices:
+        return float(spec.choices.index(value))
+    return float(value)
 
 
 def check(spec: ParamSpec, value: float) -> float | int:
@@ -117,8 +135,13 @@ def check(spec: ParamSpec, value: float) -> float | int:
 
 def with_value(config: Any, spec: ParamSpec, value: float) -> Any:
     """A copy of ``config`` with the parameter set (validated by the sections' own checks too)."""
-    v = check(spec, value)
+    v: Any = check(spec, value)
     section = getattr(config, spec.section)
+    current = getattr(section, spec.key)
+    if spec.choices:
+        v = spec.choices[int(v)]
+    elif isinstance(current, bool):
+        v = bool(v)
     try:
         new_section = dataclasses.replace(section, **{spec.key: v})
         check_section = getattr(new_section, "validate", None)

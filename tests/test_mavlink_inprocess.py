@@ -384,3 +384,28 @@ def test_mission_set_current_jumps_ahead_in_auto(tmp_path):
         assert reached[0] == 3
     finally:
         s.close()
+
+
+def test_avoidance_parameters(tmp_path):
+    s = Session(tmp_path)
+    try:
+        s.connect()
+        s.gcs.send(mavlink.MAVLink_param_set_message(1, 1, b"AVD_DB", 40.0, mavlink.MAV_PARAM_TYPE_REAL32))
+        assert s.until("PARAM_VALUE", lambda m: m.param_id == "AVD_DB").param_value == pytest.approx(40.0)
+        s.gcs.send(mavlink.MAVLink_param_set_message(1, 1, b"AVD_PASSING", 2, mavlink.MAV_PARAM_TYPE_INT32))
+        assert s.until("PARAM_VALUE", lambda m: m.param_id == "AVD_PASSING").param_value == 2.0
+        s.gcs.send(mavlink.MAVLink_param_set_message(1, 1, b"AVD_ENABLE", 0, mavlink.MAV_PARAM_TYPE_INT32))
+        assert s.until("PARAM_VALUE", lambda m: m.param_id == "AVD_ENABLE").param_value == 0.0
+        s.gcs.send(mavlink.MAVLink_param_set_message(1, 1, b"AVD_PASSING", 7, mavlink.MAV_PARAM_TYPE_INT32))
+        assert s.until("PARAM_VALUE", lambda m: m.param_id == "AVD_PASSING").param_value == 2.0  # refused
+        av = s.loop.app.core.params.avoidance
+        assert (av.safe_distance_m, av.passing, av.enabled) == (40.0, "fastest", False)
+    finally:
+        s.close()
+    text = (tmp_path / "params.toml").read_text()
+    assert "AVD_DB = 40.0" in text and "AVD_PASSING = 2" in text and "AVD_ENABLE = 0" in text
+    s2 = Session(tmp_path)
+    try:
+        assert s2.loop.app.core.params.avoidance.passing == "fastest"
+    finally:
+        s2.close()
