@@ -17,10 +17,11 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.allocation import Allocation, Allocator
-from autopilot.avoidance.constrain import AvoidanceParams, Constraint, Threat, constrain
+from autopilot.avoidance.constrain import AvoidanceParams, Threat
 from autopilot.avoidance.geometry import Encounter
+from autopilot.avoidance.manoeuvre import Avoidance, Command, Limits, OwnMotion
 from autopilot.control import Controller, ControlParams, Demand, wrap
-from autopilot.guidance import GuidanceParams, TrackGuidance
+from autopilot.guidance import GuidanceOutput, GuidanceParams, TrackGuidance, leg_geometry
 from autopilot.modes import MODES, Mode
 from autopilot.setpoint import Setpoint, SetpointError, from_mavlink, velocity_setpoint
 from drivers.thrusters import ESC_COUNT, ThrusterLayout, thrust_to_command
@@ -69,7 +70,7 @@ class CycleOutput:
     setpoint: Setpoint | None
     cross_track_m: float | None
     leg_index: int | None
-    avoidance: Constraint | None = None
+    avoidance: Command | None = None  # what avoidance made of guidance's setpoint (AUTO)
 
 
 @dataclass
@@ -125,8 +126,7 @@ class VehicleCore:
         self.start_index = 0
         self.yaw_target_rad: float | None = None  # CONDITION_YAW in GUIDED
         self.contacts: list[ContactEstimate] = []  # confirmed contacts, refreshed by the shell each cycle
-        self._avoiding: tuple[int, ...] = ()
-        self._avoid_course = 0.0
+        self.avoidance = self._new_avoidance(params)
         self.own: OwnShip | None = None
         self.events: list[tuple[int, str]] = []  # (MAV_SEVERITY, text) for STATUSTEXT
         self.reached: list[int] = []
@@ -139,6 +139,8 @@ class VehicleCore:
         """New gains and limits (a PARAM_SET); controller state and the track progress are kept."""
         self.params = params
         self.controller.params = params.control
+        self.avoidance.params = params.avoidance
+        self.avoidance.limits = self._new_avoidance(params).limits
         if self.guidance is not None:
             self.guidance.params = params.guidance
         if self.cruise_speed_mps == self._base_cruise_mps:
@@ -171,6 +173,7 @@ class VehicleCore:
         if index > 0:
             self.guidance.origin = self.track[index - 1]
         self.reached = []
+        self.avoidance.reset()
 
     @property
     def active_index(self) -> int | None:
@@ -360,8 +363,14 @@ class VehicleCore:
         )
 
     # ---- the control cycle --------------------------------------------------------------------
-    def _avoid(self, course_rad: float, speed_mps: float) -> tuple[float, float, Constraint]:
-        """Constrain guidance's course by the contacts; stop when no course keeps D_b (speed as control)."""
+    @staticmethod
+    def _new_avoidance(params: CoreParams) -> Avoidance:
+        c = params.control
+        limits = Limits(math.radians(c.yaw_rate_limit_dps), math.radians(c.yaw_accel_limit_dps2))
+        return Avoidance(params.avoidance, limits)
+
+    def _avoid(self, g: GuidanceOutput, own: OwnShip, now_s: float) -> Command:
+        """Avoidance constrains guidance's setpoint by the contacts (course, yaw rate and speed)."""
         p = self.params.avoidance
         threats = [
             Threat(
@@ -371,18 +380,23 @@ class VehicleCore:
             )
             for e in self.contacts
         ]
-        c = constrain(course_rad, speed_mps, threats, p, self._avoid_course if self._avoiding else None)
-        self._avoid_course = c.course_rad
-        if c.threats != self._avoiding:
-            if c.threats:
-                cpas = ", ".join(f"{i}: {c.predicted_cpa_m.get(i, float('nan')):.0f} m" for i in c.threats)
-                self._event(f"Avoiding {cpas}; course {math.degrees(c.course_rad) % 360:.0f}")
-            else:
-                self._event("Contacts clear: back to the track")
-            self._avoiding = c.threats
-        if c.no_admissible_course:
-            return course_rad, 0.0, c
-        return c.course_rad, speed_mps, c
+        assert self.guidance is not None
+        goal = self.guidance.points[g.leg_index]
+        start = self.guidance.origin if g.leg_index == 0 else self.guidance.points[g.leg_index - 1]
+        leg = leg_geometry(start, goal, own.north_m, own.east_m)
+        if p.return_horizon_m > 0 and leg.length_m - leg.along_m > p.return_horizon_m:
+            # Rejoin the track this far ahead rather than at the end of a long leg.
+            along = max(0.0, leg.along_m) + p.return_horizon_m
+            goal = (
+                start[0] + along * math.cos(leg.course_rad),
+                start[1] + along * math.sin(leg.course_rad),
+            )
+        motion = OwnMotion(own.north_m, own.east_m, own.heading_rad, own.speed_mps, own.yaw_rate_radps)
+        cmd = self.avoidance.step(now_s, motion, g.course_rad, g.speed_mps, goal, g.cross_track_m, threats)
+        for text in self.avoidance.events:
+            self._event(text)
+        self.avoidance.events.clear()
+        return cmd
 
     def _hold_demand(self, own: OwnShip) -> Demand:
         if self.hold is None:
@@ -418,7 +432,7 @@ class VehicleCore:
         self.own = own
         setpoint: Setpoint | None = None
         demand: Demand | None = None
-        avoid: Constraint | None = None
+        avoid: Command | None = None
         cross = leg = None
         wrench = np.zeros(3)
         if self.mode in (Mode.AUTO, Mode.GUIDED, Mode.POSHOLD) and not own.healthy:
@@ -439,9 +453,12 @@ class VehicleCore:
                 demand = self._hold_demand(own)
             else:
                 cross, leg = g.cross_track_m, g.leg_index
-                course, speed, avoid = self._avoid(g.course_rad, g.speed_mps)
+                avoid = self._avoid(g, own, now_s)
                 msg = velocity_setpoint(
-                    surge_mps=speed, heading_rad=course, target_system=self.params.system_id
+                    surge_mps=avoid.speed_mps,
+                    heading_rad=avoid.heading_rad,
+                    yaw_rate_radps=avoid.yaw_rate_radps,
+                    target_system=self.params.system_id,
                 )
                 setpoint = from_mavlink(msg, now_s)
                 demand = self._setpoint_demand(setpoint, own)

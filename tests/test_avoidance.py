@@ -46,7 +46,8 @@ def test_p1_end_to_end_cpa_at_least_d_b_and_back_on_the_track():
     loop = InProcessLoop(Scenario.load(packaged_scenario("p1")), AutopilotConfig())
     try:
         loop.start_auto()
-        loop.run_until(260.0)
+        while not (loop.app.core.guidance and loop.app.core.guidance.complete) and loop.runner.sim.t_s < 450:
+            loop.run_until(loop.runner.sim.t_s + 1.0)
     finally:
         loop.close()
     dist = [
@@ -60,4 +61,6 @@ def test_p1_end_to_end_cpa_at_least_d_b_and_back_on_the_track():
         f"largest cross-track {max(abs(s['own']['east_m']) for s in loop.truth):.1f} m"
     )
     assert min(dist) >= 25.0
-    assert abs(loop.truth[-1]["own"]["east_m"]) < 1.0  # back on the preset track (east = 0)
+    # The return runs straight to the end of the track: reached, and on the track (east = 0) there.
+    assert loop.app.core.reached == [0]
+    assert abs(loop.truth[-1]["own"]["east_m"]) < 2.0

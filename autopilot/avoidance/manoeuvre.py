@@ -1,0 +1,477 @@
+"""Avoidance manoeuvres behind one planner the vehicle core calls every control cycle.
+
+Methods (``AvoidanceParams.method``):
+
+``constrained`` (default)
+    Steer the admissible course nearest to the one that leads back to the track, on the side the
+    manoeuvre started on. The boundary of the forbidden set is the course at which an advanced-bearing
+    rate is zero, so settling on it is the paper's parallel closing on to the advanced point, and the
+    heading loop (yaw rate at the limit, decelerated on the controller's acceleration limit) is the
+    bang-bang turn with the switch placed on the course the vehicle will settle at: lead compensation.
+    As the contact passes, the boundary turns back towards the track and the vehicle follows it, which
+    is the minimum-time return around a moving safe circle; it then runs straight to the end of the leg
+    (the time-optimal return for a vehicle that must be on the track there) and never re-enters a safe
+    circle, because only admissible courses are ever steered. Speed is a control too: before the
+    manoeuvre starts, candidate (side, speed) pairs are rolled out kinematically and the one with the
+    least predicted time loss that keeps every predicted CPA at D_b is chosen.
+``paper``
+    The seed paper as written: u = sign(delta) at the yaw-rate limit from t0 until the advanced-bearing
+    rate delta crosses zero (t_p), then u = 0; when the range opens, the opposite signal for twice the
+    duration, then straight back to the track. No lead compensation, no check of the return.
+``paper_lead``
+    The same, but switching when delta evaluated at the course the vehicle will settle at (the heading
+    plus the turn still to come under the controller's yaw acceleration limit) crosses zero.
+``fixed30``
+    A baseline: 30 deg to starboard, held until the track course is clear.
+``none``
+    No manoeuvre (for measuring the unavoided CPA).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from enum import StrEnum
+
+import numpy as np
+
+from autopilot.avoidance.constrain import AvoidanceParams, Threat, _cpa_grid
+from autopilot.avoidance.geometry import advanced_bearings
+
+METHODS = ("constrained", "paper", "paper_lead", "fixed30", "none")
+
+
+def wrap(a: float) -> float:
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+class Phase(StrEnum):
+    TRACK = "track"
+    TURN = "turn"  # turning at the yaw-rate limit
+    CLOSING = "closing"  # parallel closing on to the advanced point (u = 0)
+    RETURN = "return"  # contact passed: back to the track
+
+
+@dataclass(frozen=True)
+class OwnMotion:
+    north_m: float
+    east_m: float
+    heading_rad: float
+    speed_mps: float
+    yaw_rate_radps: float
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """What the chosen manoeuvre is expected to cost and give, computed before it starts."""
+
+    time_loss_s: float
+    cpa_m: dict[int, float]
+    heading_change_deg: float
+    speed_mps: float
+    side: str  # starboard | port | none
+
+
+@dataclass(frozen=True)
+class Command:
+    speed_mps: float
+    heading_rad: float | None
+    yaw_rate_radps: float | None
+    phase: Phase
+    threats: tuple[int, ...] = ()
+    prediction: Prediction | None = None
+    no_admissible_course: bool = False
+
+
+@dataclass(frozen=True)
+class Limits:
+    """The vehicle's turning limits as the controller enforces them."""
+
+    yaw_rate_radps: float = math.radians(10.0)
+    yaw_accel_radps2: float = math.radians(15.0)
+
+
+def admissible(
+    courses: np.ndarray, speed_mps: float, threats: list[Threat], horizon_s: float
+) -> tuple[np.ndarray, np.ndarray, list[int]]:
+    """(ok, astern, forbidding): courses keeping every CPA at D_b; whether each passes astern of every
+    moving contact it forbids nothing for; ids of contacts forbidding the first course of the grid's
+    centre (``courses[len // 2]``)."""
+    ok = np.ones(len(courses), dtype=bool)
+    astern_all = np.ones(len(courses), dtype=bool)
+    centre = len(courses) // 2
+    forbidding: list[int] = []
+    for t in threats:
+        cpa, tcpa, astern = _cpa_grid(t, speed_mps, courses)
+        bad = (cpa < t.d_b_m) & (tcpa > 0) & (tcpa < horizon_s)
+        if not bad.any():
+            continue
+        if bad[centre]:
+            forbidding.append(t.track_id)
+        ok &= ~bad
+        if t.encounter.speed_mps > 0.05:
+            astern_all &= astern
+    return ok, astern_all, forbidding
+
+
+def _grid(centre_rad: float, step_rad: float) -> np.ndarray:
+    return centre_rad + np.arange(-math.pi, math.pi, step_rad)
+
+
+def _index(courses: np.ndarray, course_rad: float, step_rad: float) -> int:
+    return round((wrap(course_rad - courses[len(courses) // 2]) + math.pi) / step_rad) % len(courses)
+
+
+def follow_boundary(ok: np.ndarray, held: int, side: int) -> int | None:
+    """From the held course, the admissible course nearest to the grid's centre reachable without
+    crossing a forbidden course; if the held course became forbidden, the first admissible one beyond
+    it on the manoeuvre's side (``side`` = +1 clockwise of the centre, -1 anticlockwise)."""
+    n, centre = len(ok), len(ok) // 2
+    if ok[held]:
+        i = held
+        toward = 1 if held < centre else -1
+        while i != centre and ok[i + toward]:
+            i += toward
+        return i
+    i = held
+    for _ in range(n):
+        i = (i + side) % n
+        if ok[i]:
+            return i
+    return None
+
+
+def rollout(
+    own: OwnMotion,
+    goal: tuple[float, float],
+    threats: list[Threat],
+    params: AvoidanceParams,
+    limits: Limits,
+    cruise_mps: float,
+    speed_mps: float,
+    side: int,
+    dt_s: float = 1.0,
+    max_s: float = 1200.0,
+) -> tuple[float, dict[int, float], float]:
+    """Kinematic prediction of the constrained policy with a given side and manoeuvre speed: (time
+    loss against running straight to ``goal`` at cruise, CPA per contact, largest heading change)."""
+    step = math.radians(1.0)
+    n, e, psi = own.north_m, own.east_m, own.heading_rad
+    psi0 = psi
+    # Contacts run straight on from their estimated positions (absolute, north/east).
+    start = [
+        (
+            t,
+            own.north_m + t.encounter.distance_m * math.cos(t.encounter.bearing_rad),
+            own.east_m + t.encounter.distance_m * math.sin(t.encounter.bearing_rad),
+            t.encounter.speed_mps * math.cos(t.encounter.course_rad),
+            t.encounter.speed_mps * math.sin(t.encounter.course_rad),
+        )
+        for t in threats
+    ]
+    cpa = {t.track_id: t.encounter.distance_m for t in threats}
+    straight = math.hypot(goal[0] - n, goal[1] - e) / cruise_mps
+    held: float | None = None
+    speed = speed_mps
+    turned = 0.0
+    t = 0.0
+    while t < max_s:
+        dn, de = goal[0] - n, goal[1] - e
+        dist = math.hypot(dn, de)
+        if dist < max(2.0, cruise_mps * dt_s):
+            return t + dist / cruise_mps - straight, cpa, math.degrees(turned)
+        goal_course = math.atan2(de, dn)
+        now = []
+        for th, cn, ce, vn, ve in start:
+            rn, re_ = cn + vn * t - n, ce + ve * t - e
+            d = max(math.hypot(rn, re_), 1e-6)
+            cpa[th.track_id] = min(cpa[th.track_id], d)
+            seen = replace(th.encounter, distance_m=d, bearing_rad=math.atan2(re_, rn))
+            now.append(replace(th, encounter=seen))
+        courses = _grid(goal_course, step)
+        ok_cruise, _, _ = admissible(courses, cruise_mps, now, params.horizon_s)
+        if held is not None and ok_cruise[len(courses) // 2]:
+            held, speed = None, cruise_mps  # clear: straight to the goal at cruise
+        target = goal_course
+        if held is not None or not ok_cruise[len(courses) // 2]:
+            ok, _, _ = admissible(courses, speed, now, params.horizon_s)
+            if held is None:
+                held = goal_course
+            h = _index(courses, held, step)
+            i = follow_boundary(ok, h, side) if ok.any() else None
+            if i is None:
+                speed = 0.0
+                target = psi
+            else:
+                target = float(courses[i])
+            held = target
+        dpsi = max(-limits.yaw_rate_radps * dt_s, min(limits.yaw_rate_radps * dt_s, wrap(target - psi)))
+        psi = wrap(psi + dpsi)
+        turned = max(turned, abs(wrap(psi - psi0)))
+        n += speed * math.cos(psi) * dt_s
+        e += speed * math.sin(psi) * dt_s
+        t += dt_s
+    return math.inf, cpa, math.degrees(turned)
+
+
+@dataclass
+class Avoidance:
+    """The stateful planner (one per vehicle); see the module docstring for the methods."""
+
+    params: AvoidanceParams = field(default_factory=AvoidanceParams)
+    limits: Limits = field(default_factory=Limits)
+    phase: Phase = Phase.TRACK
+    events: list[str] = field(default_factory=list)
+    prediction: Prediction | None = None
+    _held: float = 0.0
+    _side: int = 1
+    _speed: float = 0.0
+    _goal: tuple[float, float] = (0.0, 0.0)
+    _threats: tuple[int, ...] = ()
+    _u: int = 0
+    _t0: float = 0.0
+    _tp: float = 0.0
+    _t_return_end: float = 0.0
+    _hold_heading: float | None = None
+    _return_cross_sign: float = 0.0
+    _focus: int = 0
+
+    def reset(self) -> None:
+        self.phase = Phase.TRACK
+        self.prediction = None
+        self._threats = ()
+
+    # ---- entry point ------------------------------------------------------------------------
+    def step(
+        self,
+        now_s: float,
+        own: OwnMotion,
+        desired_rad: float,
+        speed_mps: float,
+        goal: tuple[float, float],
+        cross_track_m: float,
+        threats: list[Threat],
+    ) -> Command:
+        p = self.params
+        if not p.enabled or p.method == "none":
+            if self.phase != Phase.TRACK:
+                self.reset()
+            return Command(speed_mps, desired_rad, None, Phase.TRACK)
+        threats = [replace(t, d_b_m=t.d_b_m + p.margin_m) for t in threats]
+        if p.method == "constrained":
+            return self._constrained(now_s, own, desired_rad, speed_mps, goal, cross_track_m, threats)
+        if p.method == "fixed30":
+            return self._fixed(own, desired_rad, speed_mps, threats)
+        return self._paper(now_s, own, desired_rad, speed_mps, cross_track_m, threats)
+
+    def _threatened(self, desired_rad: float, speed_mps: float, threats: list[Threat]) -> list[int]:
+        step = math.radians(self.params.course_step_deg)
+        _, _, forbidding = admissible(_grid(desired_rad, step), speed_mps, threats, self.params.horizon_s)
+        return forbidding
+
+    def _set_phase(self, phase: Phase, why: str) -> None:
+        if phase != self.phase:
+            self.phase = phase
+            self.events.append(f"Avoidance {phase.value}: {why}")
+
+    # ---- constrained: lead-compensated boundary following and a time-optimal return ------------
+    def _plan(
+        self,
+        own: OwnMotion,
+        desired_rad: float,
+        speed_mps: float,
+        goal: tuple[float, float],
+        threats: list[Threat],
+    ) -> tuple[int, float, Prediction] | None:
+        p = self.params
+        step = math.radians(p.course_step_deg)
+        courses = _grid(desired_rad, step)
+        centre = len(courses) // 2
+        speeds = [speed_mps]
+        if p.speed_control:
+            speeds += [speed_mps * f for f in (0.5, 0.0)]
+        best: tuple[float, int, float, Prediction] | None = None
+        moving = any(t.encounter.speed_mps > 0.05 for t in threats)
+        for s in speeds:
+            ok, astern, _ = admissible(courses, s, threats, p.horizon_s)
+            for side in (1, -1):
+                if s == 0.0 and side == -1:
+                    continue  # stopped, the side does not matter
+                i = follow_boundary(ok, centre, side) if ok[centre] else _first(ok, centre, side)
+                if i is None:
+                    continue
+                passes_astern = bool(astern[i])
+                sided = p.passing != "fastest" and i != centre and moving
+                if sided and passes_astern != (p.passing == "astern"):
+                    continue
+                loss, cpas, turned = rollout(
+                    own, goal, threats, p, self.limits, speed_mps, s, side if i != centre else 1
+                )
+                safe = all(cpas[t.track_id] >= t.d_b_m - 0.5 - p.margin_m for t in threats)
+                score = loss if safe else loss + 1e6
+                if best is None or score < best[0]:
+                    side_name = "none" if i == centre else ("starboard" if side > 0 else "port")
+                    best = (score, side, s, Prediction(round(loss, 2), cpas, round(turned, 1), s, side_name))
+        if best is None:
+            return None
+        return best[1], best[2], best[3]
+
+    def _constrained(
+        self,
+        now_s: float,
+        own: OwnMotion,
+        desired_rad: float,
+        speed_mps: float,
+        goal: tuple[float, float],
+        cross_track_m: float,
+        threats: list[Threat],
+    ) -> Command:
+        p = self.params
+        step = math.radians(p.course_step_deg)
+        if self.phase == Phase.TRACK:
+            forbidding = self._threatened(desired_rad, speed_mps, threats)
+            if not forbidding:
+                return Command(speed_mps, desired_rad, None, Phase.TRACK)
+            plan = self._plan(own, desired_rad, speed_mps, goal, threats)
+            if plan is None:
+                self._set_phase(Phase.CLOSING, "no admissible course: stopping")
+                return Command(0.0, own.heading_rad, None, self.phase, tuple(forbidding), None, True)
+            self._side, self._speed, self.prediction = plan
+            self._held, self._goal, self._threats = desired_rad, goal, tuple(forbidding)
+            pr = self.prediction
+            cpas = ", ".join(f"{i}: {c:.0f} m" for i, c in sorted(pr.cpa_m.items()))
+            self._set_phase(
+                Phase.TURN,
+                f"contacts {','.join(map(str, forbidding))}; {pr.side} {pr.heading_change_deg:.0f} deg at "
+                f"{pr.speed_mps:.1f} m/s; predicted CPA {cpas}; time loss {pr.time_loss_s:.0f} s",
+            )
+        goal_course = math.atan2(self._goal[1] - own.east_m, self._goal[0] - own.north_m)
+        courses = _grid(goal_course, step)
+        centre = len(courses) // 2
+        ok_cruise, _, forbidding = admissible(courses, speed_mps, threats, p.horizon_s)
+        speed = self._speed
+        if ok_cruise[centre]:
+            speed = speed_mps
+        ok = ok_cruise if speed == speed_mps else admissible(courses, speed, threats, p.horizon_s)[0]
+        if not ok.any():
+            self._set_phase(Phase.CLOSING, "no admissible course: stopping")
+            return Command(0.0, own.heading_rad, None, self.phase, tuple(forbidding), self.prediction, True)
+        i = follow_boundary(ok, _index(courses, self._held, step), self._side)
+        assert i is not None
+        course = float(courses[i])
+        self._held = course
+        opening = all(_range_rate(t, own) > 0 for t in threats if t.track_id in self._threats)
+        if self.phase == Phase.TURN and abs(wrap(own.heading_rad - course)) < math.radians(3.0):
+            self._set_phase(Phase.CLOSING, f"parallel closing on course {math.degrees(course) % 360:.0f}")
+        if self.phase in (Phase.TURN, Phase.CLOSING) and (opening or i == centre):
+            self._set_phase(Phase.RETURN, "contacts passed, back to the track")
+        at_goal = math.hypot(self._goal[0] - own.north_m, self._goal[1] - own.east_m) < 3.0
+        if self.phase == Phase.RETURN and i == centre and (abs(cross_track_m) < 1.0 or at_goal):
+            # Back on the track; guidance takes over (and any new threat starts a new plan).
+            self._set_phase(Phase.TRACK, "back on the track")
+            return Command(speed_mps, desired_rad, None, Phase.TRACK)
+        return Command(speed, course, None, self.phase, self._threats, self.prediction)
+
+    # ---- the paper's bang-bang law ---------------------------------------------------------------
+    def _delta(self, t: Threat, own: OwnMotion, course_rad: float) -> float:
+        e = t.encounter
+        if e.distance_m <= t.d_b_m:
+            return 0.0
+        ab = advanced_bearings(e, own.speed_mps, course_rad, t.d_b_m)
+        return ab.n2_rate_radps if self._side_name == "astern" else ab.n1_rate_radps
+
+    _side_name: str = "astern"
+
+    def _paper(
+        self,
+        now_s: float,
+        own: OwnMotion,
+        desired_rad: float,
+        speed_mps: float,
+        cross_track_m: float,
+        threats: list[Threat],
+    ) -> Command:
+        p, lim = self.params, self.limits
+        by_id = {t.track_id: t for t in threats}
+        if self.phase == Phase.TRACK:
+            forbidding = self._threatened(desired_rad, speed_mps, threats)
+            if not forbidding:
+                return Command(speed_mps, desired_rad, None, Phase.TRACK)
+            focus = min(forbidding, key=lambda i: by_id[i].encounter.distance_m)
+            self._focus, self._threats = focus, tuple(forbidding)
+            self._side_name = "ahead" if p.passing == "ahead" else "astern"
+            delta = self._delta(by_id[focus], own, own.heading_rad)
+            self._u = 1 if delta >= 0 else -1
+            self._t0 = now_s
+            self._hold_heading = None
+            self.prediction = None
+            rate = math.degrees(lim.yaw_rate_radps)
+            self._set_phase(Phase.TURN, f"contact {focus}: u = {self._u:+d} at {rate:.0f} deg/s")
+        t = by_id.get(self._focus)
+        if self.phase == Phase.TURN:
+            course = own.heading_rad
+            if p.method == "paper_lead":
+                r = own.yaw_rate_radps
+                course = own.heading_rad + r * abs(r) / (2 * lim.yaw_accel_radps2)
+            switched = t is None or math.copysign(1, self._delta(t, own, course)) != self._u
+            if switched or abs(wrap(own.heading_rad - desired_rad)) > math.radians(90):
+                self._tp = now_s
+                self._hold_heading = course if p.method == "paper_lead" else None
+                self._set_phase(Phase.CLOSING, f"t_p = {now_s - self._t0:.1f} s after t0: u = 0")
+            else:
+                return Command(speed_mps, None, self._u * lim.yaw_rate_radps, self.phase, self._threats)
+        if self.phase == Phase.CLOSING:
+            if self._hold_heading is None and now_s - self._tp > 2.0:
+                self._hold_heading = own.heading_rad  # u = 0 has let the turn run out: keep that course
+            if t is None or _range_rate(t, own) > 0:
+                self._t_return_end = now_s + 2 * (self._tp - self._t0)
+                self._return_cross_sign = math.copysign(1, cross_track_m)
+                back = 2 * (self._tp - self._t0)
+                self._set_phase(Phase.RETURN, f"contact passed: u = {-self._u:+d} for {back:.1f} s")
+            elif self._hold_heading is None:
+                return Command(speed_mps, None, 0.0, self.phase, self._threats)
+            else:
+                return Command(speed_mps, self._hold_heading, None, self.phase, self._threats)
+        # RETURN: the opposite signal for twice the duration, then straight on until the track.
+        if now_s < self._t_return_end:
+            self._hold_heading = None
+            return Command(speed_mps, None, -self._u * lim.yaw_rate_radps, self.phase, self._threats)
+        if self._hold_heading is None:
+            self._hold_heading = own.heading_rad
+        if math.copysign(1, cross_track_m) != self._return_cross_sign or abs(cross_track_m) < 0.5:
+            self._set_phase(Phase.TRACK, "back on the track")
+            return Command(speed_mps, desired_rad, None, Phase.TRACK)
+        return Command(speed_mps, self._hold_heading, None, self.phase, self._threats)
+
+    # ---- baseline: a fixed 30 deg turn to starboard ------------------------------------------
+    def _fixed(self, own: OwnMotion, desired_rad: float, speed_mps: float, threats: list[Threat]) -> Command:
+        forbidding = self._threatened(desired_rad, speed_mps, threats)
+        if self.phase == Phase.TRACK:
+            if not forbidding:
+                return Command(speed_mps, desired_rad, None, Phase.TRACK)
+            self._threats = tuple(forbidding)
+            self._held = wrap(desired_rad + math.radians(30.0))
+            self._set_phase(Phase.CLOSING, "30 deg to starboard")
+        by_id = {t.track_id: t for t in threats}
+        opening = all(_range_rate(by_id[i], own) > 0 for i in self._threats if i in by_id)
+        if not forbidding and opening:
+            self._set_phase(Phase.TRACK, "clear: back to the track")
+            return Command(speed_mps, desired_rad, None, Phase.TRACK)
+        return Command(speed_mps, self._held, None, self.phase, self._threats)
+
+
+def _first(ok: np.ndarray, centre: int, side: int) -> int | None:
+    n = len(ok)
+    for k in range(1, n):
+        i = (centre + side * k) % n
+        if ok[i]:
+            return i
+    return None
+
+
+def _range_rate(t: Threat, own: OwnMotion) -> float:
+    """dD/dt of eq. (2) with the own vehicle's heading as its course."""
+    e = t.encounter
+    return e.speed_mps * math.cos(e.bearing_rad - e.course_rad) - own.speed_mps * math.cos(
+        e.bearing_rad - own.heading_rad
+    )

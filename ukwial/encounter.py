@@ -1,0 +1,310 @@
+"""One encounter, fast: the SITL's 3-DOF model and the autopilot's vehicle core in one loop, no buses.
+
+The benchmarks of avoidance (``ukwial bench avoidance``) and the safety campaign run thousands of
+encounters, so they skip the DroneCAN, DVL and Ping360 wire formats (tested elsewhere) and keep what
+decides the outcome: the same vehicle model, controller, allocation and avoidance code. The contacts
+reach avoidance either as truth (``truth-fed``) or through the tracker, from a synthetic sector-scan
+sonar with range and bearing noise, missed detections and clutter (``tracked``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from autopilot.avoidance.constrain import AvoidanceParams
+from autopilot.avoidance.manoeuvre import Phase
+from autopilot.modes import Mode
+from autopilot.vehicle import CoreParams, VehicleCore
+from estimation.navigation import OwnShip
+from estimation.tracker import (
+    ContactEstimate,
+    Detection,
+    Tracker,
+    TrackerParams,
+    estimate,
+    relative_kinematics,
+)
+from sitl.contacts import contact_state
+from sitl.model import VehicleModel
+from sitl.scenario import Scenario
+from sitl.simulator import Simulator
+
+OWN_RADIUS_M = 0.8  # half the UKWIAL's 1.4 x 0.8 m envelope diagonal, rounded
+
+
+@dataclass(frozen=True)
+class SyntheticSonar:
+    """A sector-scanning sonar reduced to its detections (the long-range profile's geometry)."""
+
+    max_range_m: float = 120.0
+    half_sector_rad: float = math.radians(60.0)
+    period_s: float = 8.1
+    range_sigma_m: float = 0.3
+    bearing_sigma_rad: float = math.radians(1.0)
+    heading_sigma_rad: float = math.radians(0.2)
+    p_detect: float = 0.9
+    clutter_per_scan: float = 1.0
+
+
+@dataclass(frozen=True)
+class EncounterResult:
+    encounter: str
+    method: str
+    feed: str
+    d_b_m: float
+    cpa_m: float  # the smallest over the contacts
+    cpa_by_contact: dict[int, float]
+    collision: bool  # a CPA below the sum of radii
+    t0_s: float | None  # the manoeuvre starts
+    t_p_s: float | None  # duration of the turn: switch to parallel closing after t0
+    heading_change_deg: float
+    arrival_s: float | None  # the last turn point reached
+    time_loss_s: float | None  # against the same run without contacts
+    predicted: dict[str, Any] | None
+    final_cross_track_m: float
+    series: dict[str, list[float]] = field(default_factory=dict, repr=False)
+
+    def row(self) -> dict[str, Any]:
+        return {
+            "encounter": self.encounter,
+            "method": self.method,
+            "feed": self.feed,
+            "cpa_m": round(self.cpa_m, 3),
+            "d_b_m": self.d_b_m,
+            "t_p_s": None if self.t_p_s is None else round(self.t_p_s, 2),
+            "heading_change_deg": round(self.heading_change_deg, 2),
+            "time_loss_s": None if self.time_loss_s is None else round(self.time_loss_s, 2),
+            "collision": self.collision,
+            "predicted": self.predicted,
+        }
+
+
+def _command(cmd: int, *params: float) -> mavlink.MAVLink_command_long_message:
+    p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]
+    return mavlink.MAVLink_command_long_message(1, 1, cmd, 0, *p)
+
+
+def _own(x: np.ndarray, t_s: float) -> OwnShip:
+    psi, u, v = float(x[2]), float(x[3]), float(x[4])
+    c, s = math.cos(psi), math.sin(psi)
+    return OwnShip(
+        t_s, float(x[0]), float(x[1]), c * u - s * v, s * u + c * v, psi, float(x[5]), u, v, 0.1, True
+    )
+
+
+def _truth_estimate(cid: int, x: np.ndarray, own: np.ndarray, t_s: float) -> ContactEstimate:
+    k = relative_kinematics(x, own)
+    names = (
+        "distance_m",
+        "bearing_rad",
+        "speed_mps",
+        "course_rad",
+        "range_rate_mps",
+        "bearing_rate_radps",
+        "cpa_m",
+        "tcpa_s",
+    )
+    return ContactEstimate(cid, t_s, *(float(v) for v in k), sigma=dict.fromkeys(names, 0.0), quality=1.0)
+
+
+def run_encounter(
+    scenario: Scenario,
+    avoidance: AvoidanceParams,
+    *,
+    feed: str = "truth",
+    sonar: SyntheticSonar | None = None,
+    tracker: TrackerParams | None = None,
+    seed: int = 0,
+    nominal_arrival_s: float | None = None,
+    tick_hz: float = 25.0,
+    keep_series: bool = False,
+    model: VehicleModel | None = None,
+) -> EncounterResult:
+    """Run ``scenario`` in AUTO with ``avoidance``; ``feed`` is ``truth`` or ``tracked``."""
+    if feed not in ("truth", "tracked"):
+        raise ValueError("feed must be truth or tracked")
+    # One RK4 step per tick: stable and accurate here (the fastest mode, the thruster lag, is 0.15 s).
+    sc = replace(scenario, sim=replace(scenario.sim, tick_hz=tick_hz, physics_dt_s=1.0 / tick_hz))
+    sim = Simulator(sc, model or VehicleModel.load(sc.sim.model or None))
+    core = VehicleCore(replace(CoreParams(), avoidance=avoidance), list(sc.track.points))
+    rng = np.random.default_rng(seed)
+    sonar = sonar or SyntheticSonar()
+    trk = Tracker(tracker or TrackerParams())
+    q = trk.params.accel_noise_mps2
+    dt = 1.0 / tick_hz
+    core.step(_own(sim.x, 0.0), 0.0)
+    for msg in (
+        _command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1),
+        _command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, Mode.AUTO),
+    ):
+        acks = core.handle(msg, 0.0)
+        if not acks or acks[0].result != mavlink.MAV_RESULT_ACCEPTED:
+            raise RuntimeError(f"command refused: {core.take_events()}")
+    cpa = {c.id: math.inf for c in sc.contacts}
+    radii = {c.id: c.radius_m for c in sc.contacts}
+    track_course = math.atan2(
+        sc.track.points[0][1] - sc.vehicle.east_m, sc.track.points[0][0] - sc.vehicle.north_m
+    )
+    t0 = tp = arrival = None
+    turned = 0.0
+    pending: list[Detection] = []
+    next_scan = sonar.period_s
+    last_phase = Phase.TRACK
+    keys = ("t", "north", "east", "heading", "r", "phase", "yaw_rate_cmd", "n_moment")
+    series: dict[str, list[float]] = {k: [] for k in keys}
+    for c in sc.contacts:
+        series[f"c{c.id}_north"], series[f"c{c.id}_east"] = [], []
+    t = 0.0
+    while t < sc.sim.duration_s:
+        own = _own(sim.x, t)
+        me = np.array([own.north_m, own.east_m, own.v_north_mps, own.v_east_mps])
+        states = {c.id: contact_state(c, t) for c in sc.contacts}
+        xs = {
+            i: np.array(
+                [
+                    s.north_m,
+                    s.east_m,
+                    s.speed_mps * math.cos(s.course_rad),
+                    s.speed_mps * math.sin(s.course_rad),
+                ]
+            )
+            for i, s in states.items()
+        }
+        for i, x in xs.items():
+            cpa[i] = min(cpa[i], math.hypot(x[0] - me[0], x[1] - me[1]))
+        if feed == "truth":
+            core.contacts = [_truth_estimate(i, x, me, t) for i, x in xs.items()]
+        else:
+            pending += _scan_slice(xs, own, t, dt, sonar, rng)
+            if t >= next_scan:
+                trk.step(t, pending)
+                pending = []
+                next_scan += sonar.period_s
+            core.contacts = [estimate(tr, me, t, q) for tr in trk.tracks if tr.confirmed]
+        out = core.step(own, t)
+        phase = out.avoidance.phase if out.avoidance is not None else Phase.TRACK
+        if phase != last_phase:
+            if last_phase == Phase.TRACK and t0 is None:
+                t0 = t
+            if last_phase == Phase.TURN and tp is None and t0 is not None:
+                tp = t - t0
+            last_phase = phase
+        if t0 is not None:
+            turned = max(turned, abs(math.remainder(own.heading_rad - track_course, 2 * math.pi)))
+        if arrival is None and core.guidance is not None and core.guidance.complete:
+            arrival = t
+            break
+        if keep_series:
+            for k, v in zip(
+                keys,
+                (
+                    t,
+                    own.north_m,
+                    own.east_m,
+                    own.heading_rad,
+                    own.yaw_rate_radps,
+                    list(Phase).index(phase),
+                    (
+                        out.setpoint.yaw_rate_radps
+                        if out.setpoint and out.setpoint.yaw_rate_radps is not None
+                        else math.nan
+                    ),
+                    float(out.wrench_demand[2]),
+                ),
+                strict=True,
+            ):
+                series[k].append(v)
+            for i, s in states.items():
+                series[f"c{i}_north"].append(s.north_m)
+                series[f"c{i}_east"].append(s.east_m)
+        sim.command(out.esc_commands)
+        sim.advance()
+        t = sim.t_s
+    worst = min(cpa.values()) if cpa else math.inf
+    pred = core.avoidance.prediction
+    last = sc.track.points[-1]
+    prev = sc.track.points[-2] if len(sc.track.points) > 1 else (sc.vehicle.north_m, sc.vehicle.east_m)
+    ang = math.atan2(last[1] - prev[1], last[0] - prev[0])
+    cross = -(sim.x[0] - prev[0]) * math.sin(ang) + (sim.x[1] - prev[1]) * math.cos(ang)
+    return EncounterResult(
+        sc.name,
+        avoidance.method if avoidance.enabled else "none",
+        feed,
+        avoidance.safe_distance_m,
+        worst,
+        cpa,
+        any(cpa[i] < radii[i] + OWN_RADIUS_M for i in cpa),
+        t0,
+        tp,
+        math.degrees(turned),
+        arrival,
+        None if arrival is None or nominal_arrival_s is None else arrival - nominal_arrival_s,
+        None
+        if pred is None
+        else {
+            "time_loss_s": pred.time_loss_s,
+            "cpa_m": {str(k): round(v, 2) for k, v in pred.cpa_m.items()},
+            "heading_change_deg": pred.heading_change_deg,
+            "speed_mps": pred.speed_mps,
+            "side": pred.side,
+        },
+        float(cross),
+        series if keep_series else {},
+    )
+
+
+def nominal_arrival(scenario: Scenario, tick_hz: float = 25.0) -> float:
+    """The arrival time on the undisturbed track: the same run with no contacts."""
+    r = run_encounter(replace(scenario, contacts=[]), AvoidanceParams(enabled=False), tick_hz=tick_hz)
+    if r.arrival_s is None:
+        raise RuntimeError(f"{scenario.name}: the track is not completed in {scenario.sim.duration_s} s")
+    return r.arrival_s
+
+
+def _scan_slice(
+    xs: dict[int, np.ndarray],
+    own: OwnShip,
+    t: float,
+    dt: float,
+    sonar: SyntheticSonar,
+    rng: np.random.Generator,
+) -> list[Detection]:
+    """Detections whose beam passes during [t, t + dt): the beam sweeps the sector once per period."""
+    span = 2 * sonar.half_sector_rad
+    phase0 = (t % sonar.period_s) / sonar.period_s
+    phase1 = phase0 + dt / sonar.period_s
+    out = []
+
+    def det(r: float, b: float, strength: float) -> Detection:
+        return Detection(
+            t,
+            r,
+            b,
+            strength,
+            own.north_m,
+            own.east_m,
+            own.heading_rad,
+            sonar.range_sigma_m,
+            sonar.bearing_sigma_rad,
+            sonar.heading_sigma_rad,
+        )
+
+    for x in xs.values():
+        dn, de = x[0] - own.north_m, x[1] - own.east_m
+        r = math.hypot(dn, de)
+        b = math.remainder(math.atan2(de, dn) - own.heading_rad, 2 * math.pi)
+        if r > sonar.max_range_m or abs(b) > sonar.half_sector_rad:
+            continue
+        where = (b + sonar.half_sector_rad) / span
+        if not phase0 <= where < phase1 or rng.random() > sonar.p_detect:
+            continue
+        noisy_b = b + rng.normal(0, sonar.bearing_sigma_rad) + rng.normal(0, sonar.heading_sigma_rad)
+        out.append(det(r + rng.normal(0, sonar.range_sigma_m), math.remainder(noisy_b, 2 * math.pi), 1.0))
+    for _ in range(rng.poisson(sonar.clutter_per_scan * dt / sonar.period_s)):
+        out.append(det(rng.uniform(5.0, sonar.max_range_m), rng.uniform(-1, 1) * sonar.half_sector_rad, 0.5))
+    return out
