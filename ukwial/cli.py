@@ -92,6 +92,13 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0 if summary.get("ok", True) else 1
 
 
+def _cmd_campaign(args: argparse.Namespace) -> int:
+    from ukwial.campaign import run_campaign
+
+    summary = run_campaign(Path(args.out), runs=args.runs, seed0=args.seed, workers=args.workers)
+    return 0 if summary["collisions"] == 0 else 1
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from ukwial.bench import run_loop_bench
 
@@ -107,6 +114,16 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         from ukwial.bench_covariance import run_covariance_bench
 
         run_covariance_bench(Path(args.out), updates=args.updates)
+        return 0
+    if args.what == "avoidance":
+        from ukwial.bench_avoidance import run_avoidance_bench
+
+        run_avoidance_bench(Path(args.out), seeds=args.seeds, workers=args.workers)
+        return 0
+    if args.what == "cycle":
+        from ukwial.bench_cycle import run_cycle_bench
+
+        run_cycle_bench(Path(args.out))
         return 0
     if args.what == "mavlink":
         from ukwial.bench import run_mavlink_bench
@@ -157,8 +174,17 @@ def parser() -> argparse.ArgumentParser:
     d.add_argument("--out", required=True)
     d.set_defaults(func=_cmd_demo)
 
+    c = sub.add_parser("campaign", help="Monte Carlo safety campaign of randomised encounters")
+    c.add_argument("--runs", type=int, default=1000)
+    c.add_argument("--seed", type=int, default=0, help="first seed")
+    c.add_argument("--workers", type=int, default=2)
+    c.add_argument("--out", required=True)
+    c.set_defaults(func=_cmd_campaign)
+
     b = sub.add_parser("bench", help="benchmarks")
-    b.add_argument("what", choices=["loop", "mavlink", "tracking", "covariance"])
+    b.add_argument("what", choices=["loop", "mavlink", "tracking", "covariance", "avoidance", "cycle"])
+    b.add_argument("--seeds", type=int, default=10, help="avoidance: tracker-in-the-loop runs per encounter")
+    b.add_argument("--workers", type=int, default=2, help="avoidance: worker processes")
     b.add_argument("--updates", type=int, default=1_000_000, help="covariance: random filter updates")
     b.add_argument("--runs", type=int, default=100, help="tracking: Monte Carlo runs")
     b.add_argument("--seed", type=int, default=1, help="tracking: first seed")

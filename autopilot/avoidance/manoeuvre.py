@@ -114,6 +114,25 @@ def admissible(
     return ok, astern_all, forbidding
 
 
+def escape(
+    courses: np.ndarray, speed_mps: float, threats: list[Threat], horizon_s: float
+) -> tuple[int, float, float]:
+    """When no course keeps D_b (a contact already inside its safe circle, or surrounded): the course
+    and speed (cruise or stopped) that keep the smallest CPA largest. Returns (index, speed, CPA)."""
+    worst = np.full(len(courses), np.inf)
+    still = np.inf
+    for t in threats:
+        cpa, tcpa, _ = _cpa_grid(t, speed_mps, courses)
+        cpa = np.where((tcpa > 0) & (tcpa < horizon_s), cpa, t.encounter.distance_m)
+        worst = np.minimum(worst, cpa - t.d_b_m)
+        c0, t0, _ = _cpa_grid(t, 0.0, courses[:1])
+        still = min(still, float((c0[0] if 0 < t0[0] < horizon_s else t.encounter.distance_m) - t.d_b_m))
+    i = int(np.argmax(worst))
+    if still > worst[i]:
+        return i, 0.0, still
+    return i, speed_mps, float(worst[i])
+
+
 def _grid(centre_rad: float, step_rad: float) -> np.ndarray:
     return centre_rad + np.arange(-math.pi, math.pi, step_rad)
 
@@ -334,8 +353,8 @@ class Avoidance:
                 return Command(speed_mps, desired_rad, None, Phase.TRACK)
             plan = self._plan(own, desired_rad, speed_mps, goal, threats)
             if plan is None:
-                self._set_phase(Phase.CLOSING, "no admissible course: stopping")
-                return Command(0.0, own.heading_rad, None, self.phase, tuple(forbidding), None, True)
+                self._goal, self._threats, self._held = goal, tuple(forbidding), desired_rad
+                return self._escape(own, desired_rad, speed_mps, threats)
             self._side, self._speed, self.prediction = plan
             self._held, self._goal, self._threats = desired_rad, goal, tuple(forbidding)
             pr = self.prediction
@@ -354,8 +373,7 @@ class Avoidance:
             speed = speed_mps
         ok = ok_cruise if speed == speed_mps else admissible(courses, speed, threats, p.horizon_s)[0]
         if not ok.any():
-            self._set_phase(Phase.CLOSING, "no admissible course: stopping")
-            return Command(0.0, own.heading_rad, None, self.phase, tuple(forbidding), self.prediction, True)
+            return self._escape(own, goal_course, speed_mps, threats)
         i = follow_boundary(ok, _index(courses, self._held, step), self._side)
         assert i is not None
         course = float(courses[i])
@@ -371,6 +389,16 @@ class Avoidance:
             self._set_phase(Phase.TRACK, "back on the track")
             return Command(speed_mps, desired_rad, None, Phase.TRACK)
         return Command(speed, course, None, self.phase, self._threats, self.prediction)
+
+    def _escape(self, own: OwnMotion, centre_rad: float, speed_mps: float, threats: list[Threat]) -> Command:
+        courses = _grid(centre_rad, math.radians(self.params.course_step_deg))
+        i, speed, margin = escape(courses, speed_mps, threats, self.params.horizon_s)
+        course = float(courses[i]) if speed > 0 else own.heading_rad
+        self._held = course
+        if self.phase != Phase.CLOSING:
+            how = "stopping" if speed == 0 else f"course {math.degrees(course) % 360:.0f}"
+            self._set_phase(Phase.CLOSING, f"no course keeps D_b: largest CPA ({margin:+.1f} m), {how}")
+        return Command(speed, course, None, self.phase, self._threats, self.prediction, True)
 
     # ---- the paper's bang-bang law ---------------------------------------------------------------
     def _delta(self, t: Threat, own: OwnMotion, course_rad: float) -> float:

@@ -1,0 +1,255 @@
+"""``ukwial campaign``: a Monte Carlo safety campaign of randomised encounters, tracker in the loop.
+
+Each run draws an encounter type (head-on, crossing from starboard or port, overtaking, parallel
+closing, 2-5 simultaneous contacts, a manoeuvring contact), its geometry, D_b and the sonar's
+detection probability and clutter from its own seed, then runs the autopilot's avoidance with the
+tracker in the loop (``ukwial.encounter``, synthetic sector-scan detections). Contacts on collision
+courses are placed where the sonar's +-60 deg sector can see them: a contact that stays abaft the
+sector's edge is never detected by this sonar, which no avoidance method can fix.
+
+Writes ``DIR/campaign.json`` (every run and the summary), ``DIR/campaign.md`` (the results table)
+and ``DIR/campaign.png`` (histograms of CPA / D_b and of the time loss).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from collections import Counter
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from autopilot.avoidance.constrain import AvoidanceParams
+from sitl.contacts import ContactSpec, Manoeuvre
+from sitl.scenario import Scenario, SimSpec, TrackSpec, VehicleStart
+from ukwial.encounter import SyntheticSonar, nominal_arrival, run_encounter
+
+KINDS = (
+    "head_on",
+    "crossing_starboard",
+    "crossing_port",
+    "overtaking",
+    "parallel",
+    "multiple",
+    "manoeuvring",
+)
+TRACK_M = 350.0
+CRUISE = 1.0
+# With a 120 m sonar, 8.1 s sweeps and 4-of-5 confirmation a contact is confirmed about 40 s after it
+# comes into range; closing faster than this it would be confirmed inside about 50 m, too late for
+# the larger safe distances whatever the manoeuvre.
+MAX_CLOSING_MPS = 1.8
+TICK_HZ = 10.0  # control and physics step of the campaign's runs (the benchmark runs at 25 Hz)
+
+
+def _collision_contact(
+    rng: np.random.Generator, cid: int, d_b: float, side: float | None = None, t_c: float | None = None
+) -> ContactSpec:
+    """A contact on a (near) collision course: it reaches the own track point at t_c, missing by less
+    than D_b / 2, from a bearing the sonar's sector covers."""
+    for _ in range(200):
+        t_c = t_c if t_c is not None else float(rng.uniform(110.0, 200.0))
+        s = side if side is not None else float(rng.choice([-1.0, 1.0]))
+        speed = float(rng.uniform(0.4, 1.5))
+        course = math.radians(180.0 + s * rng.uniform(20.0, 160.0))  # heading across, from side s
+        miss_n, miss_e = rng.uniform(-0.5, 0.5, 2) * d_b
+        pn, pe = CRUISE * t_c + miss_n, miss_e
+        n0, e0 = pn - speed * math.cos(course) * t_c, pe - speed * math.sin(course) * t_c
+        bearing = math.degrees(math.atan2(e0, n0))
+        closing = math.hypot(speed * math.cos(course) - CRUISE, speed * math.sin(course))
+        if abs(bearing) < 50.0 and math.hypot(n0, e0) > 110.0 and closing <= MAX_CLOSING_MPS:
+            return ContactSpec(cid, n0, e0, math.degrees(course) % 360, speed, float(rng.uniform(0.5, 2.0)))
+    raise RuntimeError("no visible collision geometry drawn")
+
+
+def draw(seed: int) -> tuple[str, Scenario, float, SyntheticSonar]:
+    rng = np.random.default_rng(seed)
+    kind = KINDS[seed % len(KINDS)]
+    d_b = float(rng.uniform(15.0, 35.0))
+    contacts: list[ContactSpec] = []
+    if kind == "head_on":
+        speed = float(rng.uniform(0.2, 0.7))
+        course = 180.0 + float(rng.uniform(-5, 5))
+        t_c = float(rng.uniform(110.0, 160.0))
+        n0 = CRUISE * t_c - speed * math.cos(math.radians(course)) * t_c
+        e0 = float(rng.uniform(-0.5, 0.5)) * d_b - speed * math.sin(math.radians(course)) * t_c
+        contacts.append(ContactSpec(1, n0, e0, course % 360, speed, float(rng.uniform(0.5, 2.0))))
+    elif kind in ("crossing_starboard", "crossing_port"):
+        contacts.append(_collision_contact(rng, 1, d_b, 1.0 if kind == "crossing_starboard" else -1.0))
+    elif kind == "overtaking":
+        contacts.append(
+            ContactSpec(
+                1,
+                float(rng.uniform(60.0, 110.0)),
+                float(rng.uniform(-0.4, 0.4)) * d_b,
+                float(rng.uniform(-10.0, 10.0)) % 360,
+                float(rng.uniform(0.1, 0.5)),
+                float(rng.uniform(0.5, 2.0)),
+            )
+        )
+    elif kind == "parallel":
+        # Converging from ahead at a shallow angle, slower than us: a slow, constant-bearing closing.
+        side = float(rng.choice([-1.0, 1.0]))
+        t_c = float(rng.uniform(180.0, 260.0))
+        speed = float(rng.uniform(0.3, 0.7))
+        course = math.radians(-side * rng.uniform(15.0, 40.0))
+        pn, pe = CRUISE * t_c, float(rng.uniform(-0.4, 0.4)) * d_b
+        n0, e0 = pn - speed * math.cos(course) * t_c, pe - speed * math.sin(course) * t_c
+        contacts.append(
+            ContactSpec(1, n0, e0, math.degrees(course) % 360, speed, float(rng.uniform(0.5, 2.0)))
+        )
+    elif kind == "multiple":
+        count = int(rng.integers(2, 6))
+        for i in range(count):
+            contacts.append(_collision_contact(rng, i + 1, d_b, t_c=float(rng.uniform(100.0, 230.0))))
+    else:
+        c = _collision_contact(rng, 1, d_b)
+        turn = float(rng.choice([-1.0, 1.0]) * rng.uniform(20.0, 45.0))
+        m = Manoeuvre(float(rng.uniform(30.0, 100.0)), course_deg=(c.course_deg + turn) % 360)
+        contacts.append(replace(c, manoeuvres=[m]))
+    sonar = SyntheticSonar(
+        p_detect=float(rng.uniform(0.8, 0.95)), clutter_per_scan=float(rng.uniform(0.0, 2.0))
+    )
+    sc = Scenario(
+        name=f"{kind}-{seed}",
+        vehicle=VehicleStart(speed_mps=CRUISE),
+        track=TrackSpec([(TRACK_M, 0.0)]),
+        sim=SimSpec(duration_s=900.0, seed=seed),
+        contacts=contacts,
+    )
+    return kind, sc, d_b, sonar
+
+
+def one(job: tuple[int, float]) -> dict[str, Any]:
+    seed, nominal = job
+    kind, sc, d_b, sonar = draw(seed)
+    r = run_encounter(
+        sc,
+        AvoidanceParams(safe_distance_m=d_b),
+        feed="tracked",
+        sonar=sonar,
+        seed=seed,
+        nominal_arrival_s=nominal,
+        tick_hz=TICK_HZ,
+    )
+    return {
+        "seed": seed,
+        "kind": kind,
+        "contacts": len(sc.contacts),
+        "d_b_m": round(d_b, 2),
+        "cpa_m": round(r.cpa_m, 3),
+        "cpa_over_d_b": round(r.cpa_m / d_b, 4),
+        "collision": r.collision,
+        "time_loss_s": None if r.time_loss_s is None else round(r.time_loss_s, 2),
+        "arrived": r.arrival_s is not None,
+        "p_detect": round(sonar.p_detect, 3),
+        "clutter_per_scan": round(sonar.clutter_per_scan, 3),
+    }
+
+
+def run_campaign(out: Path, runs: int = 1000, seed0: int = 0, workers: int = 2) -> dict[str, Any]:
+    from tqdm import tqdm
+
+    out.mkdir(parents=True, exist_ok=True)
+    base = draw(seed0)[1]
+    nominal = nominal_arrival(replace(base, contacts=[]), tick_hz=TICK_HZ)
+    rows: list[dict[str, Any]] = []
+    with ProcessPoolExecutor(workers) as pool:
+        jobs = [(seed0 + i, nominal) for i in range(runs)]
+        for row in tqdm(pool.map(one, jobs, chunksize=4), total=runs, desc="campaign", file=sys.stderr):
+            rows.append(row)
+    summary = summarise(rows)
+    (out / "campaign.json").write_text(json.dumps({"summary": summary, "runs": rows}, indent=2) + "\n")
+    (out / "campaign.md").write_text(table(summary))
+    _plot(out, rows)
+    print(table(summary))
+    return summary
+
+
+def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    n = len(rows)
+    ratio = np.array([r["cpa_over_d_b"] for r in rows])
+    losses = np.array([r["time_loss_s"] for r in rows if r["time_loss_s"] is not None])
+    per_kind: dict[str, Any] = {}
+    for kind in KINDS:
+        sub = [r for r in rows if r["kind"] == kind]
+        if sub:
+            k = np.array([r["cpa_over_d_b"] for r in sub])
+            kl = [r["time_loss_s"] for r in sub if r["time_loss_s"] is not None]
+            per_kind[kind] = {
+                "runs": len(sub),
+                "below_d_b": int(np.sum(k < 1.0)),
+                "below_0_9_d_b": int(np.sum(k < 0.9)),
+                "collisions": sum(r["collision"] for r in sub),
+                "min_cpa_over_d_b": round(float(k.min()), 3),
+                "time_loss_s_median": round(float(np.median(kl)), 2) if kl else None,
+            }
+    return {
+        "runs": n,
+        "fraction_cpa_below_d_b": round(float(np.mean(ratio < 1.0)), 4),
+        "fraction_cpa_below_0_8_d_b": round(float(np.mean(ratio < 0.8)), 4),
+        "fraction_cpa_at_least_0_9_d_b": round(float(np.mean(ratio >= 0.9)), 4),
+        "collisions": sum(r["collision"] for r in rows),
+        "not_arrived": sum(not r["arrived"] for r in rows),
+        "min_cpa_over_d_b": round(float(ratio.min()), 3),
+        "time_loss_s": {
+            q: round(float(np.percentile(losses, p)), 2)
+            for q, p in (("p10", 10), ("p50", 50), ("p90", 90), ("p99", 99), ("max", 100))
+        }
+        if len(losses)
+        else {},
+        "kinds": dict(Counter(r["kind"] for r in rows)),
+        "per_kind": per_kind,
+    }
+
+
+def table(s: dict[str, Any]) -> str:
+    lines = [
+        f"# Safety campaign: {s['runs']} runs, tracker in the loop",
+        "",
+        "| measure | value |",
+        "|---|---|",
+        f"| CPA below D_b | {100 * s['fraction_cpa_below_d_b']:.2f} % |",
+        f"| CPA below 0.8 D_b | {100 * s['fraction_cpa_below_0_8_d_b']:.2f} % |",
+        f"| CPA at least 0.9 D_b | {100 * s['fraction_cpa_at_least_0_9_d_b']:.2f} % (target 99.5 %) |",
+        f"| collisions (CPA below the sum of radii) | {s['collisions']} (target 0) |",
+        f"| smallest CPA / D_b | {s['min_cpa_over_d_b']} |",
+        f"| track not completed | {s['not_arrived']} |",
+        "| time loss p10 / p50 / p90 / p99 / max | "
+        + " / ".join(f"{v:.1f}" for v in s["time_loss_s"].values())
+        + " s |",
+        "",
+        "| kind | runs | CPA < D_b | CPA < 0.9 D_b | collisions | min CPA / D_b | median time loss |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for kind, k in s["per_kind"].items():
+        lines.append(
+            f"| {kind} | {k['runs']} | {k['below_d_b']} | {k['below_0_9_d_b']} | {k['collisions']} | "
+            f"{k['min_cpa_over_d_b']} | {k['time_loss_s_median']} s |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _plot(out: Path, rows: list[dict[str, Any]]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+    a1.hist([r["cpa_over_d_b"] for r in rows], bins=60)
+    a1.axvline(1.0, color="r", ls="--", label="D_b")
+    a1.axvline(0.9, color="orange", ls=":", label="0.9 D_b")
+    a1.set_xlabel("CPA / D_b")
+    a1.set_ylabel("runs")
+    a1.legend()
+    a2.hist([r["time_loss_s"] for r in rows if r["time_loss_s"] is not None], bins=60)
+    a2.set_xlabel("time loss [s]")
+    fig.tight_layout()
+    fig.savefig(out / "campaign.png", dpi=100)
+    plt.close(fig)
