@@ -35,7 +35,7 @@ from drivers.dvl import DvlClient, DvlVelocity
 from drivers.ping360 import DetectorParams, Echo, Ping360Client, Pose, cfar, cluster
 from drivers.thrusters import ESC_COUNT, EscStatusSample, esc_status_from_dronecan, raw_command
 from estimation.navigation import Navigator, OwnShip
-from estimation.tracker import ContactEstimate, Detection, Tracker, estimate
+from estimation.tracker import ContactEstimate, Detection, Track, Tracker, estimate
 
 log = logging.getLogger(__name__)
 
@@ -228,7 +228,16 @@ class AutopilotApp:
             )
             for d in found
         ]
-        confirmed = self.tracker.step(own.stamp_s, dets)
+        profile = self.sonar.profile
+        edge = math.radians(profile.half_sector_deg - 3.0)
+
+        def covered(track: Track) -> bool:
+            # Only a sweep that could have seen a track counts its miss (not a contact left abeam).
+            dn, de = track.x[0] - own.north_m, track.x[1] - own.east_m
+            b = math.remainder(math.atan2(de, dn) - own.heading_rad, 2 * math.pi)
+            return math.hypot(dn, de) <= profile.range_m and abs(b) <= edge
+
+        confirmed = self.tracker.step(own.stamp_s, dets, covered)
         self.sweeps.append((own.stamp_s, len(dets), tuple(t.track_id for t in confirmed)))
         log.debug(
             "sweep t=%.1f dets=%s tracks=%s",

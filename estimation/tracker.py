@@ -19,6 +19,7 @@ UKF's sigma-point updates per scan.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -285,10 +286,15 @@ class Tracker:
         self.next_id += 1
         return track
 
-    def step(self, t_s: float, detections: list[Detection]) -> list[Track]:
+    def step(
+        self, t_s: float, detections: list[Detection], covered: Callable[[Track], bool] | None = None
+    ) -> list[Track]:
         """One scan (a sonar sweep) ending at ``t_s``. Detections keep their own ping times: the
         association predicts each track to each detection's time, each update happens at its
-        detection's time, and then every track is predicted to ``t_s``."""
+        detection's time, and then every track is predicted to ``t_s``. ``covered`` says whether the
+        sweep could have seen a track: a confirmed one outside the sonar's sector or range (a contact
+        abeam after a turn) coasts without counting misses, until its covariance grows too large;
+        tentative tracks count every miss, so clutter still dies in two sweeps."""
         p = self.params
         pairs = self.associate(detections)
         used = set(pairs.values())
@@ -299,9 +305,11 @@ class Tracker:
                 self.update(t, d)
                 t.hits.append(True)
                 t.misses = 0
-            else:
+            elif covered is None or not t.confirmed or covered(t):
                 t.hits.append(False)
                 t.misses += 1
+                t.last_nis = None
+            else:
                 t.last_nis = None
             self.predict(t, t_s)
             if not t.confirmed and sum(t.hits[-p.confirm_n :]) >= p.confirm_m:

@@ -88,7 +88,7 @@ def _cmd_autopilot(args: argparse.Namespace) -> int:
 def _cmd_demo(args: argparse.Namespace) -> int:
     from ukwial.demo import run_demo
 
-    summary = run_demo(args.scenario, Path(args.out))
+    summary = run_demo(args.scenario, Path(args.out), args.config)
     return 0 if summary.get("ok", True) else 1
 
 
@@ -170,7 +170,8 @@ def parser() -> argparse.ArgumentParser:
     a.set_defaults(func=_cmd_autopilot)
 
     d = sub.add_parser("demo", help="SITL and autopilot in one process, lockstep, with summary and plots")
-    d.add_argument("--scenario", help="scenario TOML (default: the packaged 'box' track)")
+    d.add_argument("--scenario", help="scenario TOML (default: the packaged reference encounter P1)")
+    d.add_argument("--config", help="autopilot TOML (default: built-in defaults, D_b 25 m)")
     d.add_argument("--out", required=True)
     d.set_defaults(func=_cmd_demo)
 

@@ -51,6 +51,7 @@ class InProcessLoop:
     app: AutopilotApp = field(init=False)
     truth: list[dict[str, Any]] = field(default_factory=list)
     cycles: list[CycleOutput] = field(default_factory=list)
+    estimates: list[tuple[float, list[Any]]] = field(default_factory=list)  # (t, confirmed contacts)
     channel: str = field(init=False)
     state: tempfile.TemporaryDirectory[str] = field(init=False)
 
@@ -69,7 +70,12 @@ class InProcessLoop:
         self.state = tempfile.TemporaryDirectory(prefix="ukwial-demo-")
         state = self.state_dir or Path(self.state.name)
         self.app = build_autopilot(cfg, can, state_dir=state, track_forced=bool(self.scenario.track.points))
-        self.app.on_cycle = self.cycles.append
+        self.app.on_cycle = self._record
+
+    def _record(self, out: CycleOutput) -> None:
+        self.cycles.append(out)
+        if self.app.core.contacts or (self.estimates and self.estimates[-1][1]):
+            self.estimates.append((out.stamp_s, list(self.app.core.contacts)))
 
     def tick(self) -> None:
         r = self.runner
@@ -188,19 +194,42 @@ def plot(loop: InProcessLoop, out: Path) -> list[str]:
     return files
 
 
-def run_demo(scenario_path: str | None, out: Path) -> dict[str, Any]:
-    scenario = Scenario.load(scenario_path or packaged_scenario("box"))
+def run_demo(scenario_path: str | None, out: Path, config_path: str | None = None) -> dict[str, Any]:
+    """Run a scenario (default: the reference encounter P1) end to end until its track is complete."""
+    scenario = Scenario.load(scenario_path or packaged_scenario("p1"))
+    config = AutopilotConfig.load(config_path) if config_path else AutopilotConfig()
     out.mkdir(parents=True, exist_ok=True)
-    loop = InProcessLoop(scenario, AutopilotConfig())
+    loop = InProcessLoop(scenario, config)
     t0 = time.perf_counter()
+    arrival = None
     try:
         loop.start_auto()
-        loop.run_until(scenario.sim.duration_s)
+        while loop.runner.sim.t_s < scenario.sim.duration_s:
+            loop.run_until(loop.runner.sim.t_s + 1.0)
+            g = loop.app.core.guidance
+            if g is not None and g.complete:
+                arrival = loop.runner.sim.t_s
+                break
     finally:
         loop.close()
     wall = time.perf_counter() - t0
     summary = summarise(loop, wall)
     summary["plots"] = plot(loop, out)
+    if scenario.contacts:
+        from ukwial import demo_encounter
+        from ukwial.encounter import nominal_arrival
+
+        d_b = config.avoidance.safe_distance_m
+        # The undisturbed run: the same model and controller without contacts (bus-free, 50 Hz).
+        nominal = nominal_arrival(scenario, tick_hz=scenario.sim.tick_hz) if arrival is not None else None
+        summary.update(
+            demo_encounter.summary(
+                loop.truth, loop.cycles, d_b, list(scenario.track.points), arrival, nominal
+            )
+        )
+        summary["plots"] += demo_encounter.plot(
+            loop.truth, loop.cycles, loop.estimates, d_b, config.control.yaw_rate_limit_dps, out
+        )
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     with open(out / "truth.jsonl", "w") as f:
         for s in loop.truth:
@@ -217,6 +246,14 @@ def _print_table(s: dict[str, Any]) -> None:
         ("cross-track RMS after leg 1", f"{s['cross_track_rms_m']:.3f} m"),
         ("cross-track max after leg 1", f"{s['cross_track_max_m']:.3f} m"),
     ]
+    for c in s.get("contacts", []):
+        rows.append((f"contact {c['id']}: CPA", f"{c['cpa_m']:.2f} m (D_b {c['d_b_m']:.0f} m)"))
+    if "time_loss_s" in s:
+        rows += [
+            ("turn t_p", f"{s['t_p_s']} s"),
+            ("heading change", f"{s['heading_change_deg']} deg"),
+            ("time loss", f"{s['time_loss_s']} s"),
+        ]
     rows += [
         (f"turn point {i + 1} ({w['north_m']:.0f}, {w['east_m']:.0f})", f"closest {w['closest_m']:.2f} m")
         for i, w in enumerate(s["waypoints"])

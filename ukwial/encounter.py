@@ -182,7 +182,7 @@ def run_encounter(
         else:
             pending += _scan_slice(xs, own, t, dt, sonar, rng)
             if t >= next_scan:
-                trk.step(t, pending)
+                trk.step(t, pending, lambda tr, own=own: _covered(tr.x, own, sonar))
                 pending = []
                 next_scan += sonar.period_s
             core.contacts = [estimate(tr, me, t, q) for tr in trk.tracks if tr.confirmed]
@@ -264,6 +264,15 @@ def nominal_arrival(scenario: Scenario, tick_hz: float = 25.0) -> float:
     if r.arrival_s is None:
         raise RuntimeError(f"{scenario.name}: the track is not completed in {scenario.sim.duration_s} s")
     return r.arrival_s
+
+
+def _covered(
+    x: np.ndarray, own: OwnShip, sonar: SyntheticSonar, margin_rad: float = math.radians(3.0)
+) -> bool:
+    """Whether the sweep just ended could have seen a contact at x (inside range and sector)."""
+    dn, de = x[0] - own.north_m, x[1] - own.east_m
+    b = math.remainder(math.atan2(de, dn) - own.heading_rad, 2 * math.pi)
+    return math.hypot(dn, de) <= sonar.max_range_m and abs(b) <= sonar.half_sector_rad - margin_rad
 
 
 def _scan_slice(

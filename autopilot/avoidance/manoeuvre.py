@@ -35,7 +35,7 @@ from enum import StrEnum
 
 import numpy as np
 
-from autopilot.avoidance.constrain import AvoidanceParams, Threat, _cpa_grid
+from autopilot.avoidance.constrain import AvoidanceParams, Threat
 from autopilot.avoidance.geometry import advanced_bearings
 
 METHODS = ("constrained", "paper", "paper_lead", "fixed30", "none")
@@ -91,26 +91,50 @@ class Limits:
     yaw_accel_radps2: float = math.radians(15.0)
 
 
+def cpa_grids(
+    threats: list[Threat], speed_mps: float, courses: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """CPA, TCPA and 'passes astern' of every contact (rows) for every own course (columns) at one
+    speed: eq. (2)'s straight runs, vectorised over contacts and courses at once."""
+    enc = [t.encounter for t in threats]
+    p = np.array(
+        [(e.distance_m * math.cos(e.bearing_rad), e.distance_m * math.sin(e.bearing_rad)) for e in enc]
+    )
+    vj = np.array([(e.speed_mps * math.cos(e.course_rad), e.speed_mps * math.sin(e.course_rad)) for e in enc])
+    own = speed_mps * np.stack([np.cos(courses), np.sin(courses)], 1)
+    w = vj[:, None, :] - own[None, :, :]  # contact relative to us
+    w2 = np.maximum(np.einsum("tck,tck->tc", w, w), 1e-12)
+    tcpa = -np.einsum("tck,tk->tc", w, p) / w2
+    rel = p[:, None, :] + w * np.maximum(tcpa, 0.0)[:, :, None]  # contact minus own at CPA
+    cpa = np.hypot(rel[..., 0], rel[..., 1])
+    # We pass astern when, at CPA, we are behind the contact: (own - contact) . v_j < 0.
+    astern = np.einsum("tck,tk->tc", rel, vj) > 0.0
+    return cpa, tcpa, astern
+
+
 def admissible(
-    courses: np.ndarray, speed_mps: float, threats: list[Threat], horizon_s: float
+    courses: np.ndarray,
+    speed_mps: float,
+    threats: list[Threat],
+    horizon_s: float,
+    relevant: list[Threat] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, list[int]]:
     """(ok, astern, forbidding): courses keeping every CPA at D_b; whether each passes astern of every
-    moving contact it forbids nothing for; ids of contacts forbidding the first course of the grid's
-    centre (``courses[len // 2]``)."""
-    ok = np.ones(len(courses), dtype=bool)
-    astern_all = np.ones(len(courses), dtype=bool)
-    centre = len(courses) // 2
-    forbidding: list[int] = []
-    for t in threats:
-        cpa, tcpa, astern = _cpa_grid(t, speed_mps, courses)
-        bad = (cpa < t.d_b_m) & (tcpa > 0) & (tcpa < horizon_s)
-        if not bad.any():
-            continue
-        if bad[centre]:
-            forbidding.append(t.track_id)
-        ok &= ~bad
-        if t.encounter.speed_mps > 0.05:
-            astern_all &= astern
+    moving contact that forbids some course; ids of contacts forbidding the grid's centre course
+    (``courses[len // 2]``). Contacts forbidding any course are appended to ``relevant``."""
+    n = len(courses)
+    if not threats:
+        return np.ones(n, dtype=bool), np.ones(n, dtype=bool), []
+    cpa, tcpa, astern = cpa_grids(threats, speed_mps, courses)
+    d_b = np.array([t.d_b_m for t in threats])
+    bad = (cpa < d_b[:, None]) & (tcpa > 0) & (tcpa < horizon_s)
+    some = bad.any(axis=1)
+    moving = np.array([t.encounter.speed_mps > 0.05 for t in threats]) & some
+    ok = ~bad.any(axis=0)
+    astern_all = astern[moving].all(axis=0) if moving.any() else np.ones(n, dtype=bool)
+    if relevant is not None:
+        relevant.extend(t for t, k in zip(threats, some, strict=True) if k)
+    forbidding = [t.track_id for t, k in zip(threats, bad[:, n // 2], strict=True) if k]
     return ok, astern_all, forbidding
 
 
@@ -119,14 +143,12 @@ def escape(
 ) -> tuple[int, float, float]:
     """When no course keeps D_b (a contact already inside its safe circle, or surrounded): the course
     and speed (cruise or stopped) that keep the smallest CPA largest. Returns (index, speed, CPA)."""
-    worst = np.full(len(courses), np.inf)
-    still = np.inf
-    for t in threats:
-        cpa, tcpa, _ = _cpa_grid(t, speed_mps, courses)
-        cpa = np.where((tcpa > 0) & (tcpa < horizon_s), cpa, t.encounter.distance_m)
-        worst = np.minimum(worst, cpa - t.d_b_m)
-        c0, t0, _ = _cpa_grid(t, 0.0, courses[:1])
-        still = min(still, float((c0[0] if 0 < t0[0] < horizon_s else t.encounter.distance_m) - t.d_b_m))
+    dist = np.array([t.encounter.distance_m for t in threats])[:, None]
+    d_b = np.array([t.d_b_m for t in threats])[:, None]
+    cpa, tcpa, _ = cpa_grids(threats, speed_mps, courses)
+    worst = (np.where((tcpa > 0) & (tcpa < horizon_s), cpa, dist) - d_b).min(axis=0)
+    c0, t0, _ = cpa_grids(threats, 0.0, courses[:1])
+    still = float((np.where((t0 > 0) & (t0 < horizon_s), c0, dist) - d_b).min())
     i = int(np.argmax(worst))
     if still > worst[i]:
         return i, 0.0, still
@@ -170,7 +192,7 @@ def rollout(
     speed_mps: float,
     side: int,
     dt_s: float = 1.0,
-    max_s: float = 1200.0,
+    max_s: float = 900.0,
 ) -> tuple[float, dict[int, float], float]:
     """Kinematic prediction of the constrained policy with a given side and manoeuvre speed: (time
     loss against running straight to ``goal`` at cruise, CPA per contact, largest heading change)."""
@@ -309,28 +331,36 @@ class Avoidance:
         speeds = [speed_mps]
         if p.speed_control:
             speeds += [speed_mps * f for f in (0.5, 0.0)]
-        best: tuple[float, int, float, Prediction] | None = None
+        best: tuple[tuple[float, float], int, float, Prediction] | None = None
         moving = any(t.encounter.speed_mps > 0.05 for t in threats)
-        for s in speeds:
+        # Only contacts that forbid some course now can shape the manoeuvre: roll out with those.
+        relevant: list[Threat] = []
+        admissible(courses, speed_mps, threats, p.horizon_s, relevant)
+        threats = relevant or threats
+        # The configured side first; the other side only when no safe manoeuvre passes on it (a
+        # head-on contact has no "astern" worth the name, a crowded side may have no safe course).
+        candidates = [(s, side, sided) for sided in (True, False) for s in speeds for side in (1, -1)]
+        for s, side, sided_pass in candidates:
+            if not sided_pass and best is not None and best[0][0] == 0.0:
+                break
+            if s == 0.0 and side == -1:
+                continue  # stopped, the side does not matter
             ok, astern, _ = admissible(courses, s, threats, p.horizon_s)
-            for side in (1, -1):
-                if s == 0.0 and side == -1:
-                    continue  # stopped, the side does not matter
-                i = follow_boundary(ok, centre, side) if ok[centre] else _first(ok, centre, side)
-                if i is None:
-                    continue
-                passes_astern = bool(astern[i])
-                sided = p.passing != "fastest" and i != centre and moving
-                if sided and passes_astern != (p.passing == "astern"):
-                    continue
-                loss, cpas, turned = rollout(
-                    own, goal, threats, p, self.limits, speed_mps, s, side if i != centre else 1
-                )
-                safe = all(cpas[t.track_id] >= t.d_b_m - 0.5 - p.margin_m for t in threats)
-                score = loss if safe else loss + 1e6
-                if best is None or score < best[0]:
-                    side_name = "none" if i == centre else ("starboard" if side > 0 else "port")
-                    best = (score, side, s, Prediction(round(loss, 2), cpas, round(turned, 1), s, side_name))
+            i = follow_boundary(ok, centre, side) if ok[centre] else _first(ok, centre, side)
+            if i is None:
+                continue
+            sided = sided_pass and p.passing != "fastest" and i != centre and moving
+            if sided and bool(astern[i]) != (p.passing == "astern"):
+                continue
+            loss, cpas, turned = rollout(
+                own, goal, threats, p, self.limits, speed_mps, s, side if i != centre else 1
+            )
+            # Safety first (the predicted shortfall below D_b), then the time loss.
+            deficit = max(0.0, *(t.d_b_m - p.margin_m - 0.5 - cpas[t.track_id] for t in threats))
+            score = (round(deficit, 1), min(loss, 1e6))
+            if best is None or score < best[0]:
+                side_name = "none" if i == centre else ("starboard" if side > 0 else "port")
+                best = (score, side, s, Prediction(round(loss, 2), cpas, round(turned, 1), s, side_name))
         if best is None:
             return None
         return best[1], best[2], best[3]
@@ -381,10 +411,14 @@ class Avoidance:
         opening = all(_range_rate(t, own) > 0 for t in threats if t.track_id in self._threats)
         if self.phase == Phase.TURN and abs(wrap(own.heading_rad - course)) < math.radians(3.0):
             self._set_phase(Phase.CLOSING, f"parallel closing on course {math.degrees(course) % 360:.0f}")
-        if self.phase in (Phase.TURN, Phase.CLOSING) and (opening or i == centre):
+        # Passed: the range of every contact that started the manoeuvre opens, or the way back to the
+        # track is admissible at cruise. The manoeuvre ends only on the track with that way clear, so
+        # a slowed-down or stopped vehicle does not flap between plans.
+        clear = bool(ok_cruise[centre])
+        if self.phase in (Phase.TURN, Phase.CLOSING) and (opening or clear):
             self._set_phase(Phase.RETURN, "contacts passed, back to the track")
         at_goal = math.hypot(self._goal[0] - own.north_m, self._goal[1] - own.east_m) < 3.0
-        if self.phase == Phase.RETURN and i == centre and (abs(cross_track_m) < 1.0 or at_goal):
+        if self.phase == Phase.RETURN and clear and i == centre and (abs(cross_track_m) < 1.0 or at_goal):
             # Back on the track; guidance takes over (and any new threat starts a new plan).
             self._set_phase(Phase.TRACK, "back on the track")
             return Command(speed_mps, desired_rad, None, Phase.TRACK)

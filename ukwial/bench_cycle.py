@@ -1,0 +1,130 @@
+"""``ukwial bench cycle``: compute time of the tracker plus avoidance per control cycle, 1-30 contacts.
+
+The autopilot's loop runs at the AHRS rate (50 Hz). Every cycle it predicts each confirmed track to
+the cycle's time and converts it to D, N, V, psi and their sigmas (``estimate``), then runs the
+avoidance planner; at the end of each sonar sweep (8.1 s) it also runs the tracker on the sweep's
+detections. Contacts are placed around the own vehicle's track with random courses, so that some
+threaten and avoidance plans, re-plans and follows boundaries as in service. Reported per contact
+count: p50 and p99 of the per-cycle time (estimates plus avoidance), of the tracker's per-sweep time,
+and of the cycles that include a sweep. Writes ``DIR/cycle.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from autopilot.avoidance.constrain import AvoidanceParams, Threat
+from autopilot.avoidance.geometry import Encounter
+from autopilot.avoidance.manoeuvre import Avoidance, OwnMotion
+from estimation.tracker import Detection, Tracker, TrackerParams, estimate
+
+RATE_HZ = 50.0
+SWEEP_S = 8.1
+
+
+def _contacts(n: int, rng: np.random.Generator) -> np.ndarray:
+    """(north, east, v_north, v_east) per contact: 40-110 m ahead within the sonar's sector."""
+    r = rng.uniform(40.0, 110.0, n)
+    b = rng.uniform(-math.radians(55), math.radians(55), n)
+    c = rng.uniform(0, 2 * math.pi, n)
+    v = rng.uniform(0.0, 1.2, n)
+    return np.stack([r * np.cos(b), r * np.sin(b), v * np.cos(c), v * np.sin(c)], 1)
+
+
+def measure(n: int, seconds: float, seed: int) -> dict[str, Any]:
+    rng = np.random.default_rng(seed)
+    x = _contacts(n, rng)
+    params = TrackerParams()
+    tracker = Tracker(params)
+    avoid = Avoidance(AvoidanceParams())
+    own = np.array([0.0, 0.0, 1.0, 0.0])
+    cycle_ms, sweep_ms, with_sweep_ms = [], [], []
+    dt = 1.0 / RATE_HZ
+    next_sweep = SWEEP_S
+    for k in range(int(seconds * RATE_HZ)):
+        t = k * dt
+        pos = x[:, :2] + x[:, 2:] * t
+        me = own + np.array([own[2] * t, own[3] * t, 0.0, 0.0])
+        c0 = time.perf_counter()
+        swept = t >= next_sweep
+        if swept:
+            next_sweep += SWEEP_S
+            dets = []
+            for p in pos:
+                dn, de = p[0] - me[0], p[1] - me[1]
+                dets.append(
+                    Detection(
+                        t,
+                        math.hypot(dn, de) + rng.normal(0, 0.3),
+                        math.atan2(de, dn) + rng.normal(0, math.radians(1.0)),
+                        1.0,
+                        me[0],
+                        me[1],
+                        0.0,
+                        0.3,
+                        math.radians(1.0),
+                        math.radians(0.2),
+                    )
+                )
+            s0 = time.perf_counter()
+            tracker.step(t, dets)
+            sweep_ms.append((time.perf_counter() - s0) * 1e3)
+        est = [estimate(tr, me, t, params.accel_noise_mps2) for tr in tracker.tracks if tr.confirmed]
+        threats = [
+            Threat(
+                Encounter(e.distance_m, e.bearing_rad, e.speed_mps, e.course_rad),
+                25.0 + 2 * e.sigma["cpa_m"],
+                e.track_id,
+            )
+            for e in est
+        ]
+        avoid.step(t, OwnMotion(me[0], me[1], 0.0, 1.0, 0.0), 0.0, 1.0, (me[0] + 300.0, 0.0), me[1], threats)
+        ms = (time.perf_counter() - c0) * 1e3
+        (with_sweep_ms if swept else cycle_ms).append(ms)
+    # Cycles before the first confirmation carry no contacts: measure from the fifth sweep on.
+    start = int(5 * SWEEP_S * RATE_HZ) - len(with_sweep_ms[:5])
+    steady = cycle_ms[start:]
+
+    def pct(v: list[float]) -> dict[str, float]:
+        return (
+            {
+                "p50": round(float(np.percentile(v, 50)), 3),
+                "p99": round(float(np.percentile(v, 99)), 3),
+                "max": round(float(np.max(v)), 3),
+            }
+            if v
+            else {}
+        )
+
+    return {
+        "contacts": n,
+        "confirmed_at_end": sum(tr.confirmed for tr in tracker.tracks),
+        "cycle_ms": pct(steady),
+        "sweep_tracker_ms": pct(sweep_ms[5:]),
+        "cycle_with_sweep_ms": pct(with_sweep_ms[5:]),
+        "cycles": len(steady),
+    }
+
+
+def run_cycle_bench(out: Path, seconds: float = 120.0, seed: int = 3) -> dict[str, Any]:
+    out.mkdir(parents=True, exist_ok=True)
+    result = {
+        "rate_hz": RATE_HZ,
+        "sweep_s": SWEEP_S,
+        "by_contacts": {str(n): measure(n, seconds, seed) for n in (1, 10, 30)},
+    }
+    (out / "cycle.json").write_text(json.dumps(result, indent=2) + "\n")
+    print(f"{'contacts':>8} {'cycle p50':>10} {'p99':>8} {'sweep p50':>10} {'p99':>8} {'with sweep p99':>15}")
+    for n, r in result["by_contacts"].items():
+        print(
+            f"{n:>8} {r['cycle_ms']['p50']:>10.3f} {r['cycle_ms']['p99']:>8.3f} "
+            f"{r['sweep_tracker_ms']['p50']:>10.3f} {r['sweep_tracker_ms']['p99']:>8.3f} "
+            f"{r['cycle_with_sweep_ms']['p99']:>15.3f}"
+        )
+    return result
