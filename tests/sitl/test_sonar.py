@@ -1,10 +1,18 @@
-"""P1 over vcan0 and the UDP sonar: the contact on the paper's collision course is confirmed within five
-scans, and its course and speed reach the ground station (AIS_VESSEL, COLLISION) close to the truth."""
+"""P1 and P2 over vcan0 and the UDP sonar, with the tracker and avoidance in the loop.
+
+The contact on the paper's collision course is confirmed within five scans, its course and speed reach
+the ground station (AIS_VESSEL, COLLISION) close to the truth, the vehicle passes astern at no less
+than D_b, announces the manoeuvre, streams its setpoints as POSITION_TARGET_LOCAL_NED and is back on
+the preset track at its end. The track is shortened to 200 m (the encounter is over by 160 s) to keep
+the suite short; the geometry is the reference one."""
 
 from __future__ import annotations
 
 import math
+import tomllib
+from pathlib import Path
 
+import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.modes import Mode
@@ -12,35 +20,74 @@ from ukwial.stack import ROOT
 
 P1 = ROOT / "sitl" / "scenarios" / "p1.toml"
 SCAN_S = 8.1  # long-range profile: 45 pings of 120 m (0.16 s round trip, 50 Hz ticks)
+TRACK_END = 200.0
 
 
-def test_p1_contact_reaches_the_ground_station(stack_factory, tmp_path):
-    stack = stack_factory(lockstep=True, scenario=P1)
-    # Avoidance off: the collision course itself is what the estimates are checked on.
-    stack.config = tmp_path / "no-avoidance.toml"
-    stack.config.write_text("[avoidance]\nenabled = false\n")
+def _scenario(tmp_path: Path) -> Path:
+    text = P1.read_text().replace("points = [[400.0, 0.0]]", f"points = [[{TRACK_END}, 0.0]]")
+    assert f"[[{TRACK_END}, 0.0]]" in text
+    path = tmp_path / "encounter.toml"
+    path.write_text(text.replace("duration_s = 260.0", "duration_s = 400.0"))
+    assert tomllib.loads(path.read_text())["sim"]["duration_s"] == 400.0
+    return path
+
+
+@pytest.mark.parametrize("d_b", [25.0, 50.0], ids=["P1", "P2"])
+def test_encounter_over_vcan0(stack_factory, tmp_path, d_b):
+    stack = stack_factory(lockstep=True, scenario=_scenario(tmp_path))
+    stack.config = tmp_path / "avoidance.toml"
+    stack.config.write_text(f"[avoidance]\nsafe_distance_m = {d_b}\n")
     gcs = stack.start()
     stack.wait_sim_time(3.0, 60)
     assert gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mavlink.MAV_RESULT_ACCEPTED
-    ack = gcs.command(mavlink.MAV_CMD_DO_SET_MODE, 1, Mode.AUTO)
-    print("AUTO:", ack.result, [m.text for m in gcs.seen if m.get_type() == "STATUSTEXT"])
-    assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+    # AUTO needs a healthy navigation solution (the DVL's TCP link up): retry for a few seconds.
+    for _ in range(20):
+        ack = gcs.command(mavlink.MAV_CMD_DO_SET_MODE, 1, Mode.AUTO)
+        if ack.result == mavlink.MAV_RESULT_ACCEPTED:
+            break
+        stack.wait_sim_time(stack.sim_time() + 0.5, 30)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED, [
+        m.text for m in gcs.seen if m.get_type() == "STATUSTEXT"
+    ]
     first = gcs.wait_for("AIS_VESSEL", 300)
     t_first = stack.sim_time()
-    stack.wait_sim_time(110.0, 300)
+    reached = gcs.wait_for("MISSION_ITEM_REACHED", 600)
+    t_end = stack.sim_time()
     gcs.drain()
     truth = stack.truth()
     entered = next(s["t_s"] for s in truth if _in_sector(s))
-    print(f"contact in the sector at {entered:.1f} s, first AIS_VESSEL at about {t_first:.1f} s")
+    print(f"D_b {d_b}: contact in the sector at {entered:.1f} s, first AIS_VESSEL at about {t_first:.1f} s")
     assert t_first - entered <= 5 * SCAN_S + 2.0
-    last = [m for m in gcs.seen if m.get_type() == "AIS_VESSEL"][-1]
-    print(f"AIS_VESSEL: COG {last.COG / 100:.1f} deg, {last.velocity / 100:.2f} m/s ({first.name})")
-    # 3 sigma of the tracker's own covariance at this stage (3.6 deg, 0.06 m/s, in-process test).
-    assert abs(math.remainder(math.radians(last.COG / 100 - 270.0), 2 * math.pi)) < math.radians(11.0)
-    assert abs(last.velocity / 100 - 1.0) < 0.2
+    ais = [m for m in gcs.seen if m.get_type() == "AIS_VESSEL"]
+    cog = [math.remainder(math.radians(m.COG / 100 - 270.0), 2 * math.pi) for m in ais]
+    speed = [m.velocity / 100 for m in ais]
+    print(
+        f"AIS_VESSEL: last COG {ais[-1].COG / 100:.1f} deg, {speed[-1]:.2f} m/s ({first.name}), "
+        f"{len(ais)} messages"
+    )
+    # 3 sigma of the tracker's own covariance after convergence (3.6 deg, 0.06 m/s, in-process test).
+    assert abs(cog[-1]) < math.radians(11.0) and abs(speed[-1] - 1.0) < 0.2
     coll = [m for m in gcs.seen if m.get_type() == "COLLISION"]
-    assert coll and coll[-1].threat_level == mavlink.MAV_COLLISION_THREAT_LEVEL_HIGH
-    assert coll[-1].horizontal_minimum_delta < 15.0 and coll[-1].time_to_minimum_delta > 0
+    assert coll and coll[0].threat_level == mavlink.MAV_COLLISION_THREAT_LEVEL_HIGH
+    texts = [m.text for m in gcs.seen if m.get_type() == "STATUSTEXT"]
+    print("STATUSTEXT:", [t for t in texts if "Avoidance" in t])
+    assert any(t.startswith("Avoidance turn") for t in texts)
+    assert any(t.startswith("Avoidance return") for t in texts)
+    targets = [m for m in gcs.seen if m.get_type() == "POSITION_TARGET_LOCAL_NED"]
+    yaws = [math.degrees(m.yaw) for m in targets]
+    assert max(yaws) > 10.0  # the avoidance course (to starboard) reached the controller as a setpoint
+    cpa = min(_distance(s) for s in truth)
+    final = truth[-1]["own"]
+    print(f"CPA {cpa:.1f} m (D_b {d_b}), turn point reached at {t_end:.0f} s, east {final['east_m']:.2f} m")
+    assert cpa >= d_b
+    assert reached.seq == 1
+    assert abs(final["east_m"]) < 2.5  # back on the preset track (east = 0) at its end
+    assert max(abs(s["own"]["east_m"]) for s in truth) > d_b / 4  # it did leave it to pass astern
+
+
+def _distance(s) -> float:
+    own, c = s["own"], s["contacts"][0]
+    return math.hypot(c["north_m"] - own["north_m"], c["east_m"] - own["east_m"])
 
 
 def _in_sector(s, half_sector_deg=60.0, range_m=120.0) -> bool:

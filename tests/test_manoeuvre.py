@@ -1,0 +1,133 @@
+"""The avoidance planner: its pieces against closed forms, and each method on the reference encounters
+(bus-free runner: the SITL's 3-DOF model, the autopilot's controller, contacts fed as truth)."""
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from autopilot.avoidance.constrain import AvoidanceParams, Threat
+from autopilot.avoidance.geometry import Encounter, cpa
+from autopilot.avoidance.manoeuvre import (
+    Avoidance,
+    OwnMotion,
+    Phase,
+    admissible,
+    cpa_grids,
+    escape,
+    follow_boundary,
+    rollout,
+)
+from sitl.scenario import Scenario, packaged_scenario
+from ukwial.encounter import nominal_arrival, run_encounter
+
+P1 = Encounter(200.0, math.radians(45.0), 1.0, math.radians(270.0))
+
+
+def test_cpa_grids_match_the_closed_form_cpa():
+    courses = np.radians(np.arange(-90.0, 90.0, 7.0))
+    threats = [Threat(P1, 25.0, 1), Threat(Encounter(150.0, 0.0, 0.0, 0.0), 25.0, 2)]
+    grid, tcpa, _ = cpa_grids(threats, 1.0, courses)
+    for j, t in enumerate(threats):
+        for k, c in enumerate(courses):
+            want, want_t = cpa(t.encounter, 1.0, float(c))
+            if tcpa[j, k] > 1.0:
+                assert grid[j, k] == pytest.approx(want, abs=1e-6)
+                assert tcpa[j, k] == pytest.approx(want_t, abs=1e-6)
+
+
+def test_admissible_edges_are_where_the_cpa_is_d_b():
+    step = math.radians(0.05)
+    courses = np.arange(-math.pi, math.pi, step)
+    ok, astern, forbidding = admissible(courses, 1.0, [Threat(P1, 25.0, 1)], 600.0)
+    assert forbidding == [1] and not ok[len(courses) // 2]
+    edge = follow_boundary(ok, len(courses) // 2, 1) if ok[len(courses) // 2] else None
+    assert edge is None
+    i = next(k for k in range(len(courses) // 2, len(courses)) if ok[k])  # first to starboard
+    assert cpa(P1, 1.0, float(courses[i]))[0] == pytest.approx(25.0, abs=0.2)
+    assert astern[i]  # turning to starboard passes astern of a contact crossing from starboard
+
+
+def test_follow_boundary_walks_back_towards_the_centre_without_crossing_a_forbidden_course():
+    ok = np.array([True, True, False, True, True, True, True])  # centre index 3
+    assert follow_boundary(ok, 6, 1) == 3
+    assert follow_boundary(ok, 0, -1) == 1  # index 2 is forbidden: stop before it
+    ok = np.array([True, False, False, False, True, True, True])
+    assert follow_boundary(ok, 3, 1) == 4  # the held course became forbidden: beyond it, same side
+
+
+def test_escape_turns_away_from_a_contact_inside_the_safe_circle():
+    inside = Threat(Encounter(15.0, 0.0, 0.5, math.pi), 25.0, 1)  # dead ahead, closing
+    courses = np.arange(-math.pi, math.pi, math.radians(1.0))
+    i, speed, margin = escape(courses, 1.0, [inside], 600.0)
+    assert abs(math.remainder(float(courses[i]), 2 * math.pi)) > math.radians(150)  # away from it
+    assert speed == 1.0 and margin < 0
+
+
+def test_rollout_predicts_the_tangent_course_change_for_a_static_object():
+    own = OwnMotion(0.0, 0.0, 0.0, 1.0, 0.0)
+    static = Threat(Encounter(150.0, 0.0, 0.0, 0.0), 25.0, 1)
+    loss, cpas, turned = rollout(
+        own, (400.0, 0.0), [static], AvoidanceParams(), Avoidance().limits, 1.0, 1.0, 1
+    )
+    assert cpas[1] >= 24.5
+    assert turned == pytest.approx(math.degrees(math.asin(25.0 / 150.0)), abs=1.5)
+    assert 0 < loss < 10
+
+
+@pytest.mark.parametrize("passing,sign", [("astern", 1), ("ahead", -1)])
+def test_plan_p1_side_and_prediction(passing, sign):
+    av = Avoidance(AvoidanceParams(passing=passing, sigma_k=0.0))
+    own = OwnMotion(0.0, 0.0, 0.0, 1.0, 0.0)
+    cmd = av.step(0.0, own, 0.0, 1.0, (400.0, 0.0), 0.0, [Threat(P1, 25.0, 1)])
+    assert cmd.phase == Phase.TURN and cmd.threats == (1,)
+    assert math.copysign(1, cmd.heading_rad) == sign
+    assert cmd.prediction is not None and cmd.prediction.cpa_m[1] >= 25.0
+    assert any(e.startswith("Avoidance turn") for e in av.events)
+
+
+def test_paper_law_turns_at_the_yaw_rate_limit_with_u_sign_delta():
+    av = Avoidance(AvoidanceParams(method="paper", sigma_k=0.0))
+    cmd = av.step(0.0, OwnMotion(0.0, 0.0, 0.0, 1.0, 0.0), 0.0, 1.0, (400.0, 0.0), 0.0, [Threat(P1, 25.0, 1)])
+    # dN2/dt > 0 on a collision course (dN/dt = 0, dD/dt < 0): u = +1, to starboard at the limit.
+    assert cmd.phase == Phase.TURN and cmd.heading_rad is None
+    assert cmd.yaw_rate_radps == pytest.approx(math.radians(10.0))
+
+
+def test_no_threat_no_manoeuvre_and_disabled_is_inert():
+    opening = Threat(Encounter(200.0, math.radians(90.0), 0.5, math.radians(90.0)), 25.0, 1)
+    own = OwnMotion(0.0, 0.0, 0.0, 1.0, 0.0)
+    assert Avoidance().step(0.0, own, 0.3, 1.0, (400.0, 0.0), 0.0, [opening]).heading_rad == 0.3
+    off = Avoidance(AvoidanceParams(enabled=False))
+    assert off.step(0.0, own, 0.3, 1.0, (400.0, 0.0), 0.0, [Threat(P1, 25.0, 1)]).phase == Phase.TRACK
+
+
+def _run(name: str, method: str, d_b: float = 25.0, passing: str = "astern", nominal: float | None = None):
+    sc = Scenario.load(packaged_scenario(name))
+    sc = replace(sc, sim=replace(sc.sim, duration_s=700.0))
+    p = AvoidanceParams(method=method, safe_distance_m=d_b, passing=passing, sigma_k=0.0)
+    return run_encounter(sc, p, nominal_arrival_s=nominal)
+
+
+def test_p5_static_object_truth_fed_cpa_within_a_metre_of_d_b():
+    r = _run("p5", "constrained")
+    assert 25.0 <= r.cpa_m <= 26.0
+    assert r.heading_change_deg == pytest.approx(math.degrees(math.asin(25.0 / 150.0)), abs=1.0)
+    assert r.arrival_s is not None and abs(r.final_cross_track_m) < 2.0
+
+
+def test_p1_lead_compensation_removes_the_overshoot_of_the_papers_switch():
+    sc = Scenario.load(packaged_scenario("p1"))
+    nominal = nominal_arrival(replace(sc, sim=replace(sc.sim, duration_s=700.0)))
+    paper = _run("p1", "paper", nominal=nominal)
+    lead = _run("p1", "paper_lead", nominal=nominal)
+    ours = _run("p1", "constrained", nominal=nominal)
+    print(
+        f"P1 CPA / time loss: paper {paper.cpa_m:.1f} m {paper.time_loss_s:.1f} s, "
+        f"lead {lead.cpa_m:.1f} m {lead.time_loss_s:.1f} s, ours {ours.cpa_m:.1f} m {ours.time_loss_s:.1f} s"
+    )
+    assert paper.cpa_m > 27.0  # switching when the rate reaches zero overshoots the heading
+    assert 25.0 <= lead.cpa_m <= 26.5
+    assert 25.0 <= ours.cpa_m <= 26.0
+    assert ours.time_loss_s < lead.time_loss_s < paper.time_loss_s  # the mirrored return costs most
