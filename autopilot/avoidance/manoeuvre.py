@@ -388,11 +388,13 @@ class Avoidance:
             self._side, self._speed, self.prediction = plan
             self._held, self._goal, self._threats = desired_rad, goal, tuple(forbidding)
             pr = self.prediction
-            cpas = ", ".join(f"{i}: {c:.0f} m" for i, c in sorted(pr.cpa_m.items()))
-            self._set_phase(
-                Phase.TURN,
-                f"contacts {','.join(map(str, forbidding))}; {pr.side} {pr.heading_change_deg:.0f} deg at "
-                f"{pr.speed_mps:.1f} m/s; predicted CPA {cpas}; time loss {pr.time_loss_s:.0f} s",
+            # STATUSTEXT carries 50 characters: the manoeuvre, then what it is predicted to give.
+            self._set_phase(Phase.TURN, f"{pr.side} {pr.heading_change_deg:.0f} deg, {pr.speed_mps:.1f} m/s")
+            worst = min(
+                pr.cpa_m.items(), key=lambda kv: kv[1] - next(t.d_b_m for t in threats if t.track_id == kv[0])
+            )
+            self.events.append(
+                f"Predicted CPA {worst[1]:.0f} m (contact {worst[0]}), loss {min(pr.time_loss_s, 9999):.0f} s"
             )
         goal_course = math.atan2(self._goal[1] - own.east_m, self._goal[0] - own.north_m)
         courses = _grid(goal_course, step)
