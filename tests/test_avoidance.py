@@ -1,14 +1,13 @@
 """Avoidance as a course constraint: closed-form cases, and P1 end to end in one process."""
 
+import json
 import math
 
 import pytest
 
 from autopilot.avoidance.constrain import AvoidanceParams, Threat, constrain
 from autopilot.avoidance.geometry import Encounter, cpa
-from autopilot.config import AutopilotConfig
-from sitl.scenario import Scenario, packaged_scenario
-from ukwial.demo import InProcessLoop
+from ukwial.demo import run_demo
 
 
 def test_static_object_dead_ahead_needs_the_tangent_course():
@@ -42,25 +41,19 @@ def test_surrounded_means_no_admissible_course():
     assert constrain(0.0, 1.0, threats, AvoidanceParams()).no_admissible_course
 
 
-def test_p1_end_to_end_cpa_at_least_d_b_and_back_on_the_track():
-    loop = InProcessLoop(Scenario.load(packaged_scenario("p1")), AutopilotConfig())
-    try:
-        loop.start_auto()
-        while not (loop.app.core.guidance and loop.app.core.guidance.complete) and loop.runner.sim.t_s < 450:
-            loop.run_until(loop.runner.sim.t_s + 1.0)
-    finally:
-        loop.close()
-    dist = [
-        math.hypot(
-            s["contacts"][0]["north_m"] - s["own"]["north_m"], s["contacts"][0]["east_m"] - s["own"]["east_m"]
-        )
-        for s in loop.truth
-    ]
-    print(
-        f"P1 with the tracker in the loop: CPA {min(dist):.1f} m (D_b 25 m), "
-        f"largest cross-track {max(abs(s['own']['east_m']) for s in loop.truth):.1f} m"
-    )
-    assert min(dist) >= 25.0
-    # The return runs straight to the end of the track: reached, and on the track (east = 0) there.
-    assert loop.app.core.reached == [0]
-    assert abs(loop.truth[-1]["own"]["east_m"]) < 2.0
+def test_demo_p1_end_to_end_cpa_at_least_d_b_back_on_the_track_and_figures(tmp_path):
+    """``ukwial demo``: SITL, sonar, tracker, avoidance and controller in one process (P1)."""
+    summary = run_demo(None, tmp_path)
+    assert summary["scenario"] == "p1"
+    (contact,) = summary["contacts"]
+    assert contact["d_b_m"] == 25.0 and contact["cpa_m"] >= 25.0
+    assert summary["turn_points_reached"] == [1]  # the return runs to the end of the track
+    assert summary["time_loss_s"] is not None and 0 < summary["time_loss_s"] < 60
+    assert summary["t_p_s"] is not None and summary["heading_change_deg"] > 10
+    assert summary["predicted"]["cpa_m"]
+    for name in ("encounter_trajectories", "encounter_distance", "encounter_bearing", "encounter_control"):
+        assert (tmp_path / f"{name}.png").stat().st_size > 10_000
+    saved = json.loads((tmp_path / "summary.json").read_text())
+    assert saved["contacts"] == summary["contacts"]
+    last = json.loads((tmp_path / "truth.jsonl").read_text().splitlines()[-1])
+    assert abs(last["own"]["east_m"]) < 2.0  # on the preset track (east = 0) at its end

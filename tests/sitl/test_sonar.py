@@ -27,7 +27,7 @@ def _scenario(tmp_path: Path) -> Path:
     text = P1.read_text().replace("points = [[400.0, 0.0]]", f"points = [[{TRACK_END}, 0.0]]")
     assert f"[[{TRACK_END}, 0.0]]" in text
     path = tmp_path / "encounter.toml"
-    path.write_text(text.replace("duration_s = 260.0", "duration_s = 400.0"))
+    path.write_text(text.replace("duration_s = 480.0", "duration_s = 400.0"))
     assert tomllib.loads(path.read_text())["sim"]["duration_s"] == 400.0
     return path
 
