@@ -103,6 +103,16 @@ PARAMS: tuple[ParamSpec, ...] = (
         "0 astern, 1 ahead, 2 fastest",
         ("astern", "ahead", "fastest"),
     ),
+    ParamSpec(
+        "AVD_METHOD",
+        "avoidance",
+        "method",
+        INT32,
+        0,
+        4,
+        "0 constrained, 1 paper, 2 paper_lead, 3 fixed30, 4 none",
+        ("constrained", "paper", "paper_lead", "fixed30", "none"),
+    ),
     ParamSpec("AVD_SIGMA_K", "avoidance", "sigma_k", REAL32, 0, 5, "D_b inflation, sigmas of the CPA"),
     ParamSpec("AVD_ALERT_DIST", "sonar", "alert_distance_m", REAL32, 5, 500, "COLLISION alert distance, m"),
 )
