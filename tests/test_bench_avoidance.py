@@ -1,0 +1,57 @@
+"""Smoke and sanity of the avoidance evaluation: the CasADi optimum on closed-form cases, the campaign's
+encounter draws and its table."""
+
+import math
+
+import numpy as np
+import pytest
+
+from sitl.contacts import ContactSpec
+from ukwial.campaign import KINDS, draw, one, summarise, table
+from ukwial.optimal import solve
+
+
+def _guess(bulge_east: float, length: float = 400.0):
+    t = np.linspace(0.0, length, 201)
+    n = t.copy()
+    e = bulge_east * np.sin(math.pi * n / length)
+    psi = np.arctan2(np.gradient(e), np.gradient(n))
+    return t, n, e, psi
+
+
+def test_optimum_without_contacts_loses_no_time():
+    o = solve([], 25.0, (400.0, 0.0), 1.0, *_guess(0.0), intervals=60)
+    assert o.solver_status == "Solve_Succeeded"
+    assert o.time_loss_s == pytest.approx(0.0, abs=1e-3)
+
+
+def test_optimum_around_a_static_object_keeps_d_b_and_turns_at_least_the_tangent():
+    static = ContactSpec(1, 150.0, 0.0)
+    o = solve([static], 25.0, (400.0, 0.0), 1.0, *_guess(30.0), intervals=120)
+    assert o.solver_status == "Solve_Succeeded"
+    assert o.cpa_m >= 25.0 - 1e-3
+    assert o.heading_change_deg >= math.degrees(math.asin(25.0 / 150.0)) - 0.5
+    # The detour is bounded by going round a 25 m circle: a few seconds at 1 m/s.
+    assert 0.5 < o.time_loss_s < 8.0
+    assert max(o.east) > 20.0  # it went round to starboard, the side of the initial guess
+
+
+def test_campaign_draws_every_kind_with_visible_threatening_contacts():
+    kinds = set()
+    for seed in range(3 * len(KINDS)):
+        kind, sc, d_b, sonar = draw(seed)
+        kinds.add(kind)
+        assert 15.0 <= d_b <= 35.0 and 0.8 <= sonar.p_detect <= 0.95
+        assert 1 <= len(sc.contacts) <= 5
+        for c in sc.contacts:
+            c.validate()
+        assert draw(seed)[1] == sc  # fixed seeds: the same encounter every time
+    assert kinds == set(KINDS)
+
+
+def test_campaign_run_and_table():
+    row = one((1, 351.0))  # a crossing from starboard, tracker in the loop
+    assert row["kind"] == "crossing_starboard" and row["arrived"]
+    s = summarise([row, {**row, "seed": 2, "cpa_over_d_b": 0.5, "collision": True}])
+    assert s["runs"] == 2 and s["collisions"] == 1 and s["fraction_cpa_below_d_b"] == 0.5
+    assert "| collisions (CPA below the sum of radii) | 1 (target 0) |" in table(s)
