@@ -29,7 +29,7 @@ lint: venv
 	$(BIN)/ruff format --check .
 
 unit: venv
-	$(BIN)/pytest -q -m "not sitl"
+	$(BIN)/pytest -q -n 2 -m "not sitl"
 
 sitl-test: venv deb-deps
 	deploy/with-vcan -- $(BIN)/pytest -q -m sitl

@@ -375,7 +375,7 @@ class VehicleCore:
         threats = [
             Threat(
                 Encounter(e.distance_m, e.bearing_rad, e.speed_mps, e.course_rad),
-                p.safe_distance_m + p.sigma_k * e.sigma["cpa_m"],
+                p.safe_distance_m + min(p.sigma_k * e.sigma["cpa_m"], p.max_inflation * p.safe_distance_m),
                 e.track_id,
             )
             for e in self.contacts

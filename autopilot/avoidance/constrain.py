@@ -32,6 +32,9 @@ class AvoidanceParams:
     course_step_deg: float = 0.25
     method: str = "constrained"  # constrained | paper | paper_lead | fixed30 | none (manoeuvre.py)
     margin_m: float = 0.3  # aimed above D_b, for the turn still under way when the boundary is reached
+    # The inflation sigma_k * sigma(CPA) is capped at this fraction of D_b: a track coasting outside
+    # the sonar's sector has a CPA sigma that grows without bound, and would forbid every course.
+    max_inflation: float = 1.0
     speed_control: bool = True  # also consider slowing down or stopping, chosen by predicted time loss
     # The return runs straight to the end of the leg (time-optimal for being on the track there);
     # a positive value rejoins the track at most this far ahead instead, for long legs.
@@ -42,8 +45,8 @@ class AvoidanceParams:
             raise ValueError("passing must be astern, ahead or fastest")
         if self.method not in ("constrained", "paper", "paper_lead", "fixed30", "none"):
             raise ValueError("method must be constrained, paper, paper_lead, fixed30 or none")
-        if self.margin_m < 0 or self.return_horizon_m < 0:
-            raise ValueError("margin_m and return_horizon_m must not be negative")
+        if self.margin_m < 0 or self.return_horizon_m < 0 or self.max_inflation < 0:
+            raise ValueError("margin_m, return_horizon_m and max_inflation must not be negative")
         if self.safe_distance_m <= 0 or self.sigma_k < 0 or self.horizon_s <= 0:
             raise ValueError("safe distance and horizon positive, sigma_k not negative")
 

@@ -276,8 +276,10 @@ class Avoidance:
     _hold_heading: float | None = None
     _return_cross_sign: float = 0.0
     _focus: int = 0
+    _escaping: bool = False
 
     def reset(self) -> None:
+        self._escaping = False
         self.phase = Phase.TRACK
         self.prediction = None
         self._threats = ()
@@ -408,6 +410,7 @@ class Avoidance:
             return self._escape(own, goal_course, speed_mps, threats)
         i = follow_boundary(ok, _index(courses, self._held, step), self._side)
         assert i is not None
+        self._escaping = False
         course = float(courses[i])
         self._held = course
         opening = all(_range_rate(t, own) > 0 for t in threats if t.track_id in self._threats)
@@ -431,9 +434,13 @@ class Avoidance:
         i, speed, margin = escape(courses, speed_mps, threats, self.params.horizon_s)
         course = float(courses[i]) if speed > 0 else own.heading_rad
         self._held = course
-        if self.phase != Phase.CLOSING:
-            how = "stopping" if speed == 0 else f"course {math.degrees(course) % 360:.0f}"
-            self._set_phase(Phase.CLOSING, f"no course keeps D_b: largest CPA ({margin:+.1f} m), {how}")
+        if not self._escaping:
+            # Announced once per episode (STATUSTEXT), not every cycle it persists.
+            self._escaping = True
+            how = "stop" if speed == 0 else f"course {math.degrees(course) % 360:.0f}"
+            self._set_phase(Phase.CLOSING, f"no course keeps D_b: {how} ({margin:+.0f} m)")
+        elif self.phase == Phase.TRACK:
+            self.phase = Phase.CLOSING
         return Command(speed, course, None, self.phase, self._threats, self.prediction, True)
 
     # ---- the paper's bang-bang law ---------------------------------------------------------------
