@@ -339,11 +339,13 @@ class Avoidance:
         relevant: list[Threat] = []
         admissible(courses, speed_mps, threats, p.horizon_s, relevant)
         threats = relevant or threats
-        # The configured side first; the other side only when no safe manoeuvre passes on it (a
-        # head-on contact has no "astern" worth the name, a crowded side may have no safe course).
+        # The configured side first; the other side only when no course at all passes on it (a
+        # head-on contact has no "astern" worth the name). A side that is merely predicted short of
+        # D_b is kept: late detections make those predictions poor, and swapping to cross ahead of a
+        # contact is the worst way to be wrong.
         candidates = [(s, side, sided) for sided in (True, False) for s in speeds for side in (1, -1)]
         for s, side, sided_pass in candidates:
-            if not sided_pass and best is not None and best[0][0] == 0.0:
+            if not sided_pass and best is not None:
                 break
             if s == 0.0 and side == -1:
                 continue  # stopped, the side does not matter
