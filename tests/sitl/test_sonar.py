@@ -39,8 +39,14 @@ def test_encounter_over_vcan0(stack_factory, tmp_path, d_b):
     stack.config.write_text(f"[avoidance]\nsafe_distance_m = {d_b}\n")
     gcs = stack.start()
     stack.wait_sim_time(3.0, 60)
-    assert gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mavlink.MAV_RESULT_ACCEPTED
-    # AUTO needs a healthy navigation solution (the DVL's TCP link up): retry for a few seconds.
+    # Arming and AUTO need the AHRS and a healthy navigation solution (the DVL's TCP link up): a slow
+    # start of the autopilot process is retried for a few simulated seconds, not failed.
+    for _ in range(20):
+        if gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mavlink.MAV_RESULT_ACCEPTED:
+            break
+        stack.wait_sim_time(stack.sim_time() + 0.5, 30)
+    else:
+        raise AssertionError([m.text for m in gcs.seen if m.get_type() == "STATUSTEXT"])
     for _ in range(20):
         ack = gcs.command(mavlink.MAV_CMD_DO_SET_MODE, 1, Mode.AUTO)
         if ack.result == mavlink.MAV_RESULT_ACCEPTED:
