@@ -22,6 +22,7 @@ from autopilot.modes import Mode
 from autopilot.vehicle import CoreParams, VehicleCore
 from estimation.navigation import OwnShip
 from estimation.tracker import (
+    KINEMATICS,
     ContactEstimate,
     Detection,
     Tracker,
@@ -99,17 +100,9 @@ def _own(x: np.ndarray, t_s: float) -> OwnShip:
 
 def _truth_estimate(cid: int, x: np.ndarray, own: np.ndarray, t_s: float) -> ContactEstimate:
     k = relative_kinematics(x, own)
-    names = (
-        "distance_m",
-        "bearing_rad",
-        "speed_mps",
-        "course_rad",
-        "range_rate_mps",
-        "bearing_rate_radps",
-        "cpa_m",
-        "tcpa_s",
+    return ContactEstimate(
+        cid, t_s, *(float(v) for v in k), sigma=dict.fromkeys(KINEMATICS, 0.0), quality=1.0
     )
-    return ContactEstimate(cid, t_s, *(float(v) for v in k), sigma=dict.fromkeys(names, 0.0), quality=1.0)
 
 
 def run_encounter(
