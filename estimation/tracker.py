@@ -5,7 +5,15 @@ earth-fixed north/east), associate (chi-square gate, global nearest neighbour by
 ``scipy.optimize.linear_sum_assignment``),
 update (EKF in Joseph form, as filterpy's ``ExtendedKalmanFilter.update`` computes it; then symmetrised
 and checked positive definite), initiate (a tentative track per unassociated detection), confirm
-(M of N) and delete (misses or covariance growth).
+(a sequential track score, or M of N) and delete (misses or covariance growth).
+
+Confirmation by track score (Blackman and Popoli, *Design and Analysis of Modern Tracking Systems*,
+6.2): the log-likelihood ratio of "contact" against "false echoes" adds, per sweep that could have
+seen the track, ln(P_d / beta_FA) - ln(2 pi) - ln|S| / 2 - NIS / 2 for a hit (beta_FA the false-echo
+density in range-bearing space) and ln(1 - P_d) for a miss; the track confirms when the score passes
+ln((1 - beta) / alpha), Wald's sequential test with a false-confirmation probability alpha. A contact
+whose returns fit a straight run confirms on its third or fourth detection whatever the pattern of
+misses between them, where 4-of-5 waits, sometimes for ever, on a pattern such as 1101011.
 
 Measurement: range and bearing relative to the vehicle's bow, taken from the own-ship pose at ping
 time, h(x) = (|p - p_own|, atan2(e - e_own, n - n_own) - psi_own). The heading's variance adds to the
@@ -55,17 +63,43 @@ class TrackerParams:
     max_speed_mps: float = 2.0  # of any contact worth tracking underwater (the two-point speed gate)
     filter: str = "ekf"  # or "ukf" (filterpy's UnscentedKalmanFilter, Merwe sigma points)
     gate_probability: float = 0.999
-    confirm_m: int = 4  # 3 of 5 lets clutter at one or two false echoes per scan form tracks
+    confirmation: str = "score"  # or "m_of_n"
+    # Track score: the detection probability and false-echo density the test assumes (a sonar with
+    # about two false echoes per sweep of 125 m x 120 deg), and Wald's error probabilities.
+    design_p_detect: float = 0.85
+    clutter_density_per_m_rad: float = 0.008
+    false_track_probability: float = 1e-3  # alpha: a tentative track of false echoes confirming
+    missed_track_probability: float = 0.01  # beta: a real contact's tentative track dropped
+    confirm_m: int = 4  # m_of_n: 3 of 5 lets clutter at one or two false echoes per scan form tracks
     confirm_n: int = 5
     delete_misses: int = 6  # P(6 misses in a row) at P_d = 0.8 is 6e-5; 4 lost tracks in the benchmark
     tentative_misses: int = 2
     max_position_sigma_m: float = 30.0
+    # A confirmed contact outside the sonar's sector (abeam after a turn) is still there: it coasts
+    # this far before it is forgotten, so avoidance keeps it, with its uncertainty, meanwhile.
+    max_coast_sigma_m: float = 60.0
 
     def validate(self) -> None:
         if not 0 < self.gate_probability < 1 or self.confirm_m > self.confirm_n:
             raise ValueError("gate probability in (0, 1) and confirm_m <= confirm_n")
         if self.filter not in ("ekf", "ukf"):
             raise ValueError("filter must be ekf or ukf")
+        if self.max_coast_sigma_m < self.max_position_sigma_m:
+            raise ValueError("max_coast_sigma_m must not be below max_position_sigma_m")
+        if self.confirmation not in ("score", "m_of_n"):
+            raise ValueError("confirmation must be score or m_of_n")
+        if not (0 < self.design_p_detect < 1 and self.clutter_density_per_m_rad > 0):
+            raise ValueError("design_p_detect in (0, 1) and clutter_density_per_m_rad positive")
+        if not (0 < self.false_track_probability < 0.5 and 0 < self.missed_track_probability < 0.5):
+            raise ValueError("false and missed track probabilities in (0, 0.5)")
+
+    @property
+    def confirm_score(self) -> float:
+        return math.log((1 - self.missed_track_probability) / self.false_track_probability)
+
+    @property
+    def drop_score(self) -> float:
+        return math.log(self.missed_track_probability / (1 - self.false_track_probability))
 
 
 def transition(dt: float, q: float) -> tuple[np.ndarray, np.ndarray]:
@@ -156,6 +190,8 @@ class Track:
     confirmed: bool = False
     misses: int = 0
     last_nis: float | None = None
+    score: float = 0.0  # log-likelihood ratio, contact against false echoes (0 at birth)
+    coasting: bool = False  # confirmed, and outside what the last sweep could see
 
     @property
     def x(self) -> np.ndarray:
@@ -260,6 +296,13 @@ class Tracker:
     def update(self, track: Track, det: Detection) -> None:
         y, S = self._innovation(track, det)
         track.last_nis = float(y @ np.linalg.solve(S, y))  # from the prior innovation
+        p = self.params
+        track.score += (
+            math.log(p.design_p_detect / p.clutter_density_per_m_rad)
+            - math.log(2 * math.pi)
+            - 0.5 * math.log(float(np.linalg.det(S)))
+            - 0.5 * track.last_nis
+        )
         z = np.array([det.range_m, det.bearing_rad])
         if isinstance(track.ekf, UnscentedKalmanFilter):
             # filterpy's UKF update is not in Joseph form and never symmetrises: check_covariance below.
@@ -297,7 +340,10 @@ class Tracker:
         tentative tracks count every miss, so clutter still dies in two sweeps."""
         p = self.params
         pairs = self.associate(detections)
-        used = set(pairs.values())
+        # A detection that gives a one-detection track its second point also starts a track of its
+        # own: with a single point the velocity is unknown, so a false echo's fresh track can take a
+        # contact's detection, and without this the contact would lose that detection to it.
+        used = {j for i, j in pairs.items() if sum(self.tracks[i].hits) > 1}
         for i, t in enumerate(self.tracks):
             if i in pairs:
                 d = detections[pairs[i]]
@@ -309,18 +355,31 @@ class Tracker:
                 t.hits.append(False)
                 t.misses += 1
                 t.last_nis = None
+                t.score += math.log(1 - p.design_p_detect)
             else:
                 t.last_nis = None
+            t.coasting = i not in pairs and covered is not None and t.confirmed and not covered(t)
             self.predict(t, t_s)
-            if not t.confirmed and sum(t.hits[-p.confirm_n :]) >= p.confirm_m:
-                t.confirmed = True
+            if not t.confirmed:
+                if p.confirmation == "score":
+                    t.confirmed = t.score >= p.confirm_score
+                else:
+                    t.confirmed = sum(t.hits[-p.confirm_n :]) >= p.confirm_m
         keep = []
         for t in self.tracks:
             sigma = math.sqrt(max(t.cov[0, 0] + t.cov[1, 1], 0.0))
-            # A tentative track confirms on M of the last N scans (a sliding window) and dies on two
-            # consecutive misses: a real contact at P_d = 0.8 survives single misses, clutter does not.
-            tentative_dead = not t.confirmed and t.misses >= p.tentative_misses
-            if t.misses >= p.delete_misses or sigma > p.max_position_sigma_m or tentative_dead:
+            # A tentative track dies on two consecutive misses: a real contact at P_d = 0.8 survives
+            # single misses, clutter does not. With the track score, one that has shown a run (two or
+            # more detections) lives until its score says false echoes.
+            if p.confirmation == "score" and sum(t.hits) > 1:
+                tentative_dead = not t.confirmed and t.score <= p.drop_score
+            else:
+                tentative_dead = not t.confirmed and t.misses >= p.tentative_misses
+            # Covariance growth says a track has lost its contact; a single detection has no
+            # velocity yet and grows by the full speed prior, so it dies on its misses alone.
+            limit = p.max_coast_sigma_m if t.coasting else p.max_position_sigma_m
+            grown = sum(t.hits) > 1 and sigma > limit
+            if t.misses >= p.delete_misses or grown or tentative_dead:
                 self.deleted += 1
             else:
                 keep.append(t)

@@ -131,3 +131,22 @@ def test_p1_lead_compensation_removes_the_overshoot_of_the_papers_switch():
     assert 25.0 <= lead.cpa_m <= 26.5
     assert 25.0 <= ours.cpa_m <= 26.0
     assert ours.time_loss_s < lead.time_loss_s < paper.time_loss_s  # the mirrored return costs most
+
+
+def test_a_vehicle_that_stopped_inside_a_slow_contacts_circle_goes_on_around_it():
+    """A contact found late, inside D_b and drawing slowly away along the track: the vehicle stops (no
+    course keeps D_b), and once the range opens it goes on at cruise around the contact instead of
+    waiting behind it for ever."""
+    from sitl.contacts import ContactSpec
+    from sitl.scenario import SimSpec, TrackSpec, VehicleStart
+
+    sc = Scenario(
+        name="slow-ahead",
+        vehicle=VehicleStart(speed_mps=1.0),
+        track=TrackSpec([(350.0, 0.0)]),
+        sim=SimSpec(duration_s=900.0, seed=1),
+        contacts=[ContactSpec(1, 20.0, 0.0, 0.0, 0.11, 1.0)],
+    )
+    r = run_encounter(sc, AvoidanceParams(safe_distance_m=34.0, sigma_k=0.0), tick_hz=10.0)
+    assert r.arrival_s is not None and r.arrival_s < 700.0
+    assert not r.collision and r.cpa_m > 15.0

@@ -1,5 +1,6 @@
 """The contact tracker against hand-computed equations, and on simulated detections."""
 
+import copy
 import math
 
 import numpy as np
@@ -109,7 +110,7 @@ def test_collision_course_contact_is_confirmed_fast_and_converges():
     tracker = Tracker()
     run = simulate(tracker)
     first = next(k for k, (_, _, _, c) in enumerate(run) if c)
-    assert first <= 3  # confirmed on the fourth scan (4 of 5)
+    assert first <= 3  # confirmed by the fourth scan (track score; 4 of 5 gives the fourth)
     _, own, truth, confirmed = run[-1]
     (track,) = confirmed
     e = estimate(track, own)
@@ -176,3 +177,128 @@ def test_ukf_tracker_converges_on_the_collision_course():
         abs(math.remainder(e.course_rad - relative_kinematics(truth, own)[3], 2 * math.pi))
         < 3 * e.sigma["course_rad"]
     )
+
+
+def crossing_scans(pattern, *, period=8.0, seed=3, lag=0.0):
+    """Scans of the collision-course contact in which it is detected where ``pattern`` says 1: the
+    ping at k * period, the sweep ending ``lag`` seconds later."""
+    rng = np.random.default_rng(seed)
+    for k, hit in enumerate(pattern):
+        t = k * period
+        own = (t * 1.0, 0.0, 0.0)
+        truth = (141.42, 141.42 - 1.0 * t)
+        dn, de = truth[0] - own[0], truth[1] - own[1]
+        dets = []
+        if hit == "1":
+            r = math.hypot(dn, de) + rng.normal(0, 0.3)
+            dets.append(det(r, math.atan2(de, dn) + rng.normal(0, ONE_DEG), t=t, own=own, sr=0.3))
+        yield t + lag, dets
+
+
+@pytest.mark.parametrize("pattern", ["1101011", "11010101", "10101011"])
+def test_track_score_confirms_through_misses_where_4_of_5_never_does(pattern):
+    """Single misses between detections (P_d = 0.8) never give 4 hits in 5 scans here; the score does
+    not care where the misses fall."""
+    confirmed_at = {}
+    for rule in ("score", "m_of_n"):
+        tracker = Tracker(TrackerParams(confirmation=rule))
+        for k, (t, dets) in enumerate(crossing_scans(pattern)):
+            if tracker.step(t, dets) and rule not in confirmed_at:
+                confirmed_at[rule] = k
+    assert "m_of_n" not in confirmed_at
+    assert "score" in confirmed_at
+
+
+def test_track_score_adds_the_log_likelihood_ratio_of_each_hit_and_miss():
+    p = TrackerParams()
+    scans = list(crossing_scans("1101"))
+    tracker = Tracker(p)
+    tracker.step(*scans[0])
+    (track,) = tracker.tracks
+    assert track.score == 0.0
+    t1, (d1,) = scans[1]
+    probe = copy.deepcopy(tracker)
+    probe.predict(probe.tracks[0], d1.stamp_s)
+    y, S = probe._innovation(probe.tracks[0], d1)
+    nis = float(y @ np.linalg.solve(S, y))
+    tracker.step(t1, [d1])
+    track = next(t for t in tracker.tracks if t.track_id == 1)
+    expected = (
+        math.log(p.design_p_detect / p.clutter_density_per_m_rad)
+        - math.log(2 * math.pi)
+        - 0.5 * math.log(np.linalg.det(S))
+        - 0.5 * nis
+    )
+    assert track.score == pytest.approx(expected, rel=1e-9)
+    tracker.step(*scans[2])  # a miss: ln(1 - P_d)
+    assert track.score == pytest.approx(expected + math.log(1 - p.design_p_detect), rel=1e-9)
+    before = track.score
+    tracker.step(*scans[3])
+    # The third detection, predicted with a velocity, is worth more than the second.
+    assert track.score - before > expected > 0
+
+
+def test_a_second_detection_also_starts_its_own_track_a_later_one_does_not():
+    """A one-detection track has no velocity, so a false echo's fresh track can take a contact's
+    second detection: that detection also starts a track of its own. A detection given to a track
+    with a velocity (two or more detections) starts nothing."""
+    scans = list(crossing_scans("111"))
+    tracker = Tracker()
+    tracker.step(*scans[0])
+    tracker.step(*scans[1])
+    assert sorted(sum(t.hits) for t in tracker.tracks) == [1, 2]
+    assert {t.stamp_s for t in tracker.tracks if sum(t.hits) == 1} == {scans[1][1][0].stamp_s}
+    tracker.step(*scans[2])
+    assert sorted(t.hits for t in tracker.tracks) == [[True, False], [True, True, True]]
+
+
+def test_one_detection_track_is_not_dropped_by_its_speed_prior_before_its_second_miss():
+    """A sweep ends up to a period after its ping: after one miss a one-detection track has coasted
+    nearly two periods on a 1.5 m/s speed prior, past the covariance limit, and must still live."""
+    scans = list(crossing_scans("101", period=8.1, lag=7.0))
+    tracker = Tracker()
+    for t, dets in scans[:2]:
+        tracker.step(t, dets)
+    (track,) = tracker.tracks
+    assert math.sqrt(track.cov[0, 0] + track.cov[1, 1]) > TrackerParams().max_position_sigma_m
+    tracker.step(*scans[2])
+    assert any(sum(t.hits) == 2 for t in tracker.tracks)
+
+
+def _confirmed_crossing(p):
+    tracker = Tracker(p)
+    for t, dets in crossing_scans("11111"):
+        tracker.step(t, dets)
+    (track,) = tracker.tracks
+    assert track.confirmed
+    return tracker
+
+
+def test_a_confirmed_contact_outside_the_sector_coasts_to_the_longer_limit():
+    p = TrackerParams()
+    # Seven empty sweeps: misses count only where the sonar could have seen the contact.
+    for covered, survives in ((True, False), (False, True)):
+        tracker = _confirmed_crossing(p)
+        for k in range(5, 12):
+            tracker.step(k * 8.0, [], lambda tr, c=covered: c)
+        assert bool(tracker.tracks) == survives
+    tracker = _confirmed_crossing(p)
+    k, sigma = 5, 0.0
+    while tracker.tracks:
+        sigma = math.sqrt(tracker.tracks[0].cov[0, 0] + tracker.tracks[0].cov[1, 1])
+        assert sigma <= p.max_coast_sigma_m
+        tracker.step(k * 8.0, [], lambda tr: False)
+        k += 1
+    assert sigma > p.max_position_sigma_m  # it outlived the in-coverage limit
+
+
+def test_track_score_parameters_are_validated():
+    with pytest.raises(ValueError):
+        TrackerParams(confirmation="2-of-3").validate()
+    with pytest.raises(ValueError):
+        TrackerParams(false_track_probability=0.0).validate()
+    with pytest.raises(ValueError):
+        TrackerParams(max_coast_sigma_m=10.0).validate()
+    p = TrackerParams()
+    assert p.confirm_score == pytest.approx(math.log(0.99 / 1e-3))
+    assert p.drop_score == pytest.approx(math.log(0.01 / 0.999))
