@@ -82,10 +82,13 @@ def draw(seed: int) -> tuple[str, Scenario, float, SyntheticSonar]:
     elif kind in ("crossing_starboard", "crossing_port"):
         contacts.append(_collision_contact(rng, 1, d_b, 1.0 if kind == "crossing_starboard" else -1.0))
     elif kind == "overtaking":
+        # Ahead inside the sonar's range from the start: far enough ahead that the sonar has the
+        # sweeps it needs to confirm it (a contact appearing 60 m ahead with D_b = 35 m gives the
+        # tracker three sweeps, which no confirmation logic can promise at P_d = 0.8).
         contacts.append(
             ContactSpec(
                 1,
-                float(rng.uniform(60.0, 110.0)),
+                float(rng.uniform(90.0, 115.0)),
                 float(rng.uniform(-0.4, 0.4)) * d_b,
                 float(rng.uniform(-10.0, 10.0)) % 360,
                 float(rng.uniform(0.1, 0.5)),

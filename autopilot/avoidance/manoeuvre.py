@@ -233,6 +233,8 @@ def rollout(
         ok_cruise, _, _ = admissible(courses, cruise_mps, now, params.horizon_s)
         if held is not None and ok_cruise[len(courses) // 2]:
             held, speed = None, cruise_mps  # clear: straight to the goal at cruise
+        elif speed < cruise_mps and ok_cruise.any() and all(_opening(th, psi, speed) for th in now):
+            speed = cruise_mps  # slowed for contacts that now draw away: on again, around them
         target = goal_course
         if held is not None or not ok_cruise[len(courses) // 2]:
             ok, _, _ = admissible(courses, speed, now, params.horizon_s)
@@ -388,6 +390,9 @@ class Avoidance:
             plan = self._plan(own, desired_rad, speed_mps, goal, threats)
             if plan is None:
                 self._goal, self._threats, self._held = goal, tuple(forbidding), desired_rad
+                # Out of the escape the manoeuvre goes on at cruise: a held speed of zero would leave a
+                # vehicle that stopped behind a slow contact waiting for ever.
+                self._side, self._speed = 1, speed_mps
                 return self._escape(own, desired_rad, speed_mps, threats)
             self._side, self._speed, self.prediction = plan
             self._held, self._goal, self._threats = desired_rad, goal, tuple(forbidding)
@@ -407,6 +412,14 @@ class Avoidance:
         speed = self._speed
         if ok_cruise[centre]:
             speed = speed_mps
+        elif (
+            speed < speed_mps
+            and ok_cruise.any()
+            and all(_opening(t, own.heading_rad, speed) for t in threats)
+        ):
+            # Slowed or stopped for contacts that now draw away (one slower than us on our track, say):
+            # on again at cruise, around them, rather than waiting behind them for ever.
+            speed = self._speed = speed_mps
         ok = ok_cruise if speed == speed_mps else admissible(courses, speed, threats, p.horizon_s)[0]
         if not ok.any():
             return self._escape(own, goal_course, speed_mps, threats)
@@ -540,6 +553,16 @@ def _first(ok: np.ndarray, centre: int, side: int) -> int | None:
         if ok[i]:
             return i
     return None
+
+
+def _opening(t: Threat, heading_rad: float, speed_mps: float) -> bool:
+    """Whether the range to a contact grows with the own vehicle at this heading and speed."""
+    e = t.encounter
+    return (
+        e.speed_mps * math.cos(e.bearing_rad - e.course_rad)
+        - speed_mps * math.cos(e.bearing_rad - heading_rad)
+        > 0.0
+    )
 
 
 def _range_rate(t: Threat, own: OwnMotion) -> float:
