@@ -206,11 +206,14 @@ class AutopilotApp:
         assert self.sonar is not None
         c = self.config.sonar
         pose = Pose(own.stamp_s, own.north_m, own.east_m, own.heading_rad, math.radians(c.heading_sigma_deg))
+        # The centre for the next sweep (it takes effect when the sweep under way ends).
+        self.sonar.steer(self.core.sonar_centre_rad(own) if c.steer == "track" else 0.0)
         pings, swept = self.sonar.poll(time.monotonic(), pose)
         for p in pings:
             self._echoes += cfar(p, self._detector)
         if not swept:
             return
+        centre = self.sonar.swept_centre_rad  # of the sweep just ended, for its coverage
         found = cluster(self._echoes, self.sonar.profile, self._detector)
         self._echoes = []
         dets = [
@@ -234,7 +237,7 @@ class AutopilotApp:
         def covered(track: Track) -> bool:
             # Only a sweep that could have seen a track counts its miss (not a contact left abeam).
             dn, de = track.x[0] - own.north_m, track.x[1] - own.east_m
-            b = math.remainder(math.atan2(de, dn) - own.heading_rad, 2 * math.pi)
+            b = math.remainder(math.atan2(de, dn) - own.heading_rad - centre, 2 * math.pi)
             return math.hypot(dn, de) <= profile.range_m and abs(b) <= edge
 
         confirmed = self.tracker.step(own.stamp_s, dets, covered)

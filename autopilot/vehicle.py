@@ -181,6 +181,18 @@ class VehicleCore:
             return None
         return self.guidance.index
 
+    def sonar_centre_rad(self, own: OwnShip) -> float:
+        """Where the sonar's sector should look, off the bow: along the leg being followed in AUTO
+        (contacts that threaten the track come from there, whichever way avoidance has turned the
+        bow), else dead ahead."""
+        index = self.active_index
+        if index is None or self.guidance is None:
+            return 0.0
+        start = self.guidance.origin if index == 0 else self.guidance.points[index - 1]
+        goal = self.guidance.points[index]
+        course = math.atan2(goal[1] - start[1], goal[0] - start[0])
+        return math.remainder(course - own.heading_rad, 2 * math.pi)
+
     # ---- events -------------------------------------------------------------------------------
     def _event(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
         log.info("%s", text)

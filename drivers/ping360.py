@@ -1,7 +1,10 @@
 """Ping360-protocol sonar client over UDP (bluerobotics-ping's message definitions) and its detector.
 
 The client runs a sector scan without blocking: one ``transducer`` request at a time, the next angle
-when the ``device_data`` answer arrives (or the request times out), sweeping back and forth. Each ping
+when the ``device_data`` answer arrives (or the request times out), sweeping back and forth. The
+sector can be steered off the bow (:meth:`Ping360Client.steer`), a new centre taking effect at the
+start of the next sweep, so that a vehicle turned away from its track still watches along it.
+ Each ping
 carries its own time and the own-ship pose at transmission. Malformed or unexpected frames are
 counted per reason and dropped.
 
@@ -110,6 +113,9 @@ class Ping360Client:
     _direction: int = 1
     _outstanding: tuple[int, float, Pose] | None = None  # angle, wall time sent, pose
     _last_stamp: float = -math.inf
+    _centre: int = 0  # gradians off the bow, of the sweep under way
+    _next_centre: int = 0
+    swept_centre_rad: float = 0.0  # the centre of the last completed sweep
 
     def __post_init__(self) -> None:
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -144,7 +150,7 @@ class Ping360Client:
             self._outstanding = None
             swept |= self._advance()
         if self._outstanding is None and pose is not None:
-            angle = self._angles[self._index]
+            angle = self._angles[self._index] + self._centre
             try:
                 self._sock.sendto(transducer_request(self.profile, angle), (self.host, self.port))
                 self._outstanding = (angle, wall_s, pose)
@@ -152,12 +158,25 @@ class Ping360Client:
                 self.rejected["send_error"] += 1
         return pings, swept
 
+    def steer(self, offset_rad: float) -> None:
+        """Centre the next sweep ``offset_rad`` off the bow (clockwise), kept short of the stern so
+        the sweep's signed angles do not wrap."""
+        if not math.isfinite(offset_rad):
+            self.rejected["bad_steer"] += 1
+            return
+        half = max(abs(a) for a in self._angles)
+        limit = GRADIANS // 2 - half - self.profile.step_grad
+        grad = round(math.remainder(offset_rad, 2 * math.pi) / (2 * math.pi) * GRADIANS)
+        self._next_centre = max(-limit, min(limit, grad))
+
     def _advance(self) -> bool:
         self._index += self._direction
         if 0 <= self._index < len(self._angles):
             return False
         self._direction = -self._direction
         self._index += 2 * self._direction
+        self.swept_centre_rad = self._centre * 2 * math.pi / GRADIANS
+        self._centre = self._next_centre
         return True
 
     def _answer(self, msg: PingMessage) -> Ping | None:

@@ -50,7 +50,7 @@ def test_campaign_draws_every_kind_with_visible_threatening_contacts():
 
 
 def test_campaign_run_and_table():
-    row = one((1, 351.0))  # a crossing from starboard, tracker in the loop
+    row = one((1, 351.0, "bow"))  # a crossing from starboard, tracker in the loop
     assert row["kind"] == "crossing_starboard" and row["arrived"]
     s = summarise([row, {**row, "seed": 2, "cpa_over_d_b": 0.5, "collision": True}])
     assert s["runs"] == 2 and s["collisions"] == 1 and s["fraction_cpa_below_d_b"] == 0.5

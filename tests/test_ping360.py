@@ -152,3 +152,40 @@ def test_clustering_joins_neighbouring_beams():
     (d,) = cluster(echoes, prof, DetectorParams())
     assert d.beams == 3 and d.bearing_rad == pytest.approx(0.5 + step, abs=0.3 * step)
     assert d.range_m == pytest.approx(40.1, abs=0.3)
+
+
+def sweep(sonar, client, t=1.0):
+    """Answer requests until the client reports a sweep's end; the requested angles, signed."""
+    angles = []
+    client.poll(0.0, pose(t))
+    for _ in range(400):
+        req, peer = sonar.request()
+        angles.append((req.angle + 200) % 400 - 200)
+        sonar.sock.sendto(device_data(req.angle, bytes(1200), req), peer)
+        swept = False
+        for _ in range(50):
+            pings, swept = client.poll(0.0, pose(t))
+            if pings:
+                break
+        if swept:
+            return angles
+    raise AssertionError("no sweep end")
+
+
+def test_steering_moves_the_next_sweep_and_stops_short_of_the_stern(rig):
+    sonar, client = rig
+    angles = set(client.profile.angles())
+    assert set(sweep(sonar, client)) == angles
+    # 50 gradians to starboard: the sweep under way (its first request is out) finishes as it was.
+    client.steer(math.radians(45.0))
+    # (Back and forth: a sweep after the first starts a step in from the end the last one ended at.)
+    assert set(sweep(sonar, client)) <= angles
+    third = sweep(sonar, client)
+    assert set(third) <= {a + 50 for a in angles} and len(third) == len(angles) - 1
+    assert client.swept_centre_rad == pytest.approx(math.radians(45.0))
+    client.steer(math.radians(170.0))  # clamped: the sector's edge stays a step short of the stern
+    sweep(sonar, client)
+    third = sweep(sonar, client)
+    assert max(third) <= 200 - client.profile.step_grad and max(third) > max(angles) + 120
+    client.steer(math.nan)
+    assert client.rejected["bad_steer"] == 1

@@ -14,6 +14,8 @@ from estimation.tracker import (
     estimate,
     initial_state,
     jacobian,
+    kinematics_jacobian,
+    kinematics_jacobian_numeric,
     measure,
     relative_kinematics,
     transition,
@@ -302,3 +304,28 @@ def test_track_score_parameters_are_validated():
     p = TrackerParams()
     assert p.confirm_score == pytest.approx(math.log(0.99 / 1e-3))
     assert p.drop_score == pytest.approx(math.log(0.01 / 0.999))
+
+
+@pytest.mark.parametrize(
+    "x,own",
+    [
+        ((141.42, 131.42, 0.0, -1.0), (0.0, 0.0, 1.0, 0.0)),  # P1 displaced: CPA 7 m
+        ((150.0, 20.0, 0.3, 0.0), (0.0, 0.0, 1.0, 0.0)),  # overtaking, CPA ahead
+        ((-40.0, 60.0, 0.2, 0.9), (5.0, -3.0, 0.7, 0.4)),  # abaft the beam, opening: TCPA clamped
+        ((80.0, -30.0, -0.5, 0.6), (10.0, 2.0, 0.0, 1.2)),
+    ],
+)
+def test_kinematics_jacobian_closed_form_matches_central_differences(x, own):
+    x, own = np.array(x), np.array(own)
+    assert np.allclose(kinematics_jacobian(x, own), kinematics_jacobian_numeric(x, own), atol=1e-6, rtol=1e-5)
+
+
+def test_cpa_sigma_on_a_collision_course_is_the_miss_distance_spread():
+    """At CPA = 0 |r| has no gradient (central differences give about 0, a false certainty); the
+    closed form takes the signed miss distance's, whose spread is the CPA's."""
+    x, own = np.array([141.42, 141.42, 0.0, -1.0]), np.array([0.0, 0.0, 1.0, 0.0])
+    g = kinematics_jacobian(x, own)[6]
+    # A 1 m shift across the line of sight moves the miss distance by cos 45 deg... of either axis.
+    assert np.allclose(np.abs(g[:2]), [math.sqrt(0.5), math.sqrt(0.5)])
+    assert np.abs(g[2:]).max() > 50  # and a 1 m/s velocity error by about TCPA x sin 45 deg
+    assert np.abs(kinematics_jacobian_numeric(x, own)[6, :2]).max() < 1e-3

@@ -128,9 +128,10 @@ def draw(seed: int) -> tuple[str, Scenario, float, SyntheticSonar]:
     return kind, sc, d_b, sonar
 
 
-def one(job: tuple[int, float]) -> dict[str, Any]:
-    seed, nominal = job
+def one(job: tuple[int, float, str]) -> dict[str, Any]:
+    seed, nominal, steer = job
     kind, sc, d_b, sonar = draw(seed)
+    sonar = replace(sonar, steer=steer)
     r = run_encounter(
         sc,
         AvoidanceParams(safe_distance_m=d_b),
@@ -155,7 +156,10 @@ def one(job: tuple[int, float]) -> dict[str, Any]:
     }
 
 
-def run_campaign(out: Path, runs: int = 1000, seed0: int = 0, workers: int = 2) -> dict[str, Any]:
+def run_campaign(
+    out: Path, runs: int = 1000, seed0: int = 0, workers: int = 2, steer: str = "bow"
+) -> dict[str, Any]:
+    """``steer`` is the sonar sector's steering ([sonar] steer): ``bow`` or ``track``."""
     from tqdm import tqdm
 
     out.mkdir(parents=True, exist_ok=True)
@@ -163,10 +167,11 @@ def run_campaign(out: Path, runs: int = 1000, seed0: int = 0, workers: int = 2) 
     nominal = nominal_arrival(replace(base, contacts=[]), tick_hz=TICK_HZ)
     rows: list[dict[str, Any]] = []
     with ProcessPoolExecutor(workers) as pool:
-        jobs = [(seed0 + i, nominal) for i in range(runs)]
+        jobs = [(seed0 + i, nominal, steer) for i in range(runs)]
         for row in tqdm(pool.map(one, jobs, chunksize=4), total=runs, desc="campaign", file=sys.stderr):
             rows.append(row)
     summary = summarise(rows)
+    summary["sonar_steer"] = steer
     (out / "campaign.json").write_text(json.dumps({"summary": summary, "runs": rows}, indent=2) + "\n")
     (out / "campaign.md").write_text(table(summary))
     _plot(out, rows)

@@ -95,7 +95,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 def _cmd_campaign(args: argparse.Namespace) -> int:
     from ukwial.campaign import run_campaign
 
-    summary = run_campaign(Path(args.out), runs=args.runs, seed0=args.seed, workers=args.workers)
+    summary = run_campaign(
+        Path(args.out), runs=args.runs, seed0=args.seed, workers=args.workers, steer=args.steer
+    )
     return 0 if summary["collisions"] == 0 else 1
 
 
@@ -179,6 +181,7 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--runs", type=int, default=1000)
     c.add_argument("--seed", type=int, default=0, help="first seed")
     c.add_argument("--workers", type=int, default=2)
+    c.add_argument("--steer", choices=("bow", "track"), default="bow", help="the sonar sector's steering")
     c.add_argument("--out", required=True)
     c.set_defaults(func=_cmd_campaign)
 

@@ -50,6 +50,14 @@ class SyntheticSonar:
     heading_sigma_rad: float = math.radians(0.2)
     p_detect: float = 0.9
     clutter_per_scan: float = 1.0
+    steer: str = "bow"  # or "track", as the autopilot steers the Ping360's sector ([sonar] steer)
+
+    def centre_rad(self, wanted_rad: float) -> float:
+        """The sector's centre off the bow, kept short of the stern as the driver keeps it."""
+        if self.steer == "bow":
+            return 0.0
+        limit = math.pi - self.half_sector_rad - math.radians(3.0)
+        return max(-limit, min(limit, wanted_rad))
 
 
 @dataclass(frozen=True)
@@ -147,6 +155,7 @@ def run_encounter(
     turned = 0.0
     pending: list[Detection] = []
     next_scan = sonar.period_s
+    centre = 0.0  # of the sweep under way, off the bow
     last_phase = Phase.TRACK
     keys = ("t", "north", "east", "heading", "r", "phase", "yaw_rate_cmd", "n_moment")
     series: dict[str, list[float]] = {k: [] for k in keys}
@@ -173,11 +182,12 @@ def run_encounter(
         if feed == "truth":
             core.contacts = [_truth_estimate(i, x, me, t) for i, x in xs.items()]
         else:
-            pending += _scan_slice(xs, own, t, dt, sonar, rng)
+            pending += _scan_slice(xs, own, t, dt, sonar, rng, centre)
             if t >= next_scan:
-                trk.step(t, pending, lambda tr, own=own: _covered(tr.x, own, sonar))
+                trk.step(t, pending, lambda tr, own=own, c=centre: _covered(tr.x, own, sonar, c))
                 pending = []
                 next_scan += sonar.period_s
+                centre = sonar.centre_rad(core.sonar_centre_rad(own))
             core.contacts = [estimate(tr, me, t, q) for tr in trk.tracks if tr.confirmed]
         out = core.step(own, t)
         phase = out.avoidance.phase if out.avoidance is not None else Phase.TRACK
@@ -260,11 +270,15 @@ def nominal_arrival(scenario: Scenario, tick_hz: float = 25.0) -> float:
 
 
 def _covered(
-    x: np.ndarray, own: OwnShip, sonar: SyntheticSonar, margin_rad: float = math.radians(3.0)
+    x: np.ndarray,
+    own: OwnShip,
+    sonar: SyntheticSonar,
+    centre_rad: float = 0.0,
+    margin_rad: float = math.radians(3.0),
 ) -> bool:
     """Whether the sweep just ended could have seen a contact at x (inside range and sector)."""
     dn, de = x[0] - own.north_m, x[1] - own.east_m
-    b = math.remainder(math.atan2(de, dn) - own.heading_rad, 2 * math.pi)
+    b = math.remainder(math.atan2(de, dn) - own.heading_rad - centre_rad, 2 * math.pi)
     return math.hypot(dn, de) <= sonar.max_range_m and abs(b) <= sonar.half_sector_rad - margin_rad
 
 
@@ -275,6 +289,7 @@ def _scan_slice(
     dt: float,
     sonar: SyntheticSonar,
     rng: np.random.Generator,
+    centre_rad: float = 0.0,
 ) -> list[Detection]:
     """Detections whose beam passes during [t, t + dt): the beam sweeps the sector once per period."""
     span = 2 * sonar.half_sector_rad
@@ -300,13 +315,15 @@ def _scan_slice(
         dn, de = x[0] - own.north_m, x[1] - own.east_m
         r = math.hypot(dn, de)
         b = math.remainder(math.atan2(de, dn) - own.heading_rad, 2 * math.pi)
-        if r > sonar.max_range_m or abs(b) > sonar.half_sector_rad:
+        off = math.remainder(b - centre_rad, 2 * math.pi)  # from the sector's centre
+        if r > sonar.max_range_m or abs(off) > sonar.half_sector_rad:
             continue
-        where = (b + sonar.half_sector_rad) / span
+        where = (off + sonar.half_sector_rad) / span
         if not phase0 <= where < phase1 or rng.random() > sonar.p_detect:
             continue
         noisy_b = b + rng.normal(0, sonar.bearing_sigma_rad) + rng.normal(0, sonar.heading_sigma_rad)
         out.append(det(r + rng.normal(0, sonar.range_sigma_m), math.remainder(noisy_b, 2 * math.pi), 1.0))
     for _ in range(rng.poisson(sonar.clutter_per_scan * dt / sonar.period_s)):
-        out.append(det(rng.uniform(5.0, sonar.max_range_m), rng.uniform(-1, 1) * sonar.half_sector_rad, 0.5))
+        b = centre_rad + rng.uniform(-1, 1) * sonar.half_sector_rad
+        out.append(det(rng.uniform(5.0, sonar.max_range_m), b, 0.5))
     return out
