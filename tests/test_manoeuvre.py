@@ -150,3 +150,15 @@ def test_a_vehicle_that_stopped_inside_a_slow_contacts_circle_goes_on_around_it(
     r = run_encounter(sc, AvoidanceParams(safe_distance_m=34.0, sigma_k=0.0), tick_hz=10.0)
     assert r.arrival_s is not None and r.arrival_s < 700.0
     assert not r.collision and r.cpa_m > 15.0
+
+
+def test_a_young_tracks_inflated_circle_does_not_send_the_vehicle_running_alongside_for_ever():
+    """P2 with the tracker (seed 4 of the bench): confirmed at 85 m with the CPA's sigma inflating
+    D_b to 71 m, a contact faster than us has no course left on the astern side but one that runs
+    alongside it, which never passes it; stopping lets it cross ahead at more than D_b."""
+    own = OwnMotion(81.0, 0.0, 0.0, 1.0, 0.0)
+    young = Threat(Encounter(85.2, math.radians(45.0), 1.1, math.radians(-87.0)), 71.4, 10)
+    av = Avoidance(AvoidanceParams(safe_distance_m=50.0))
+    cmd = av.step(0.0, own, 0.0, 1.0, (200.0, 0.0), 0.0, [young])
+    assert cmd.prediction is not None and math.isfinite(cmd.prediction.time_loss_s)
+    assert cmd.prediction.cpa_m[10] >= 50.0

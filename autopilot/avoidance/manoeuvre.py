@@ -335,24 +335,28 @@ class Avoidance:
         speeds = [speed_mps]
         if p.speed_control:
             speeds += [speed_mps * f for f in (0.5, 0.0)]
-        best: tuple[tuple[float, float], int, float, Prediction] | None = None
+        best: tuple[tuple[float, bool, float, float], int, float, Prediction] | None = None
         moving = any(t.encounter.speed_mps > 0.05 for t in threats)
         # Only contacts that forbid some course now can shape the manoeuvre: roll out with those.
         relevant: list[Threat] = []
         admissible(courses, speed_mps, threats, p.horizon_s, relevant)
         threats = relevant or threats
         # The configured side first; the other side only when no course at all passes on it (a
-        # head-on contact has no "astern" worth the name). A side that is merely predicted short of
-        # D_b is kept: late detections make those predictions poor, and swapping to cross ahead of a
-        # contact is the worst way to be wrong.
+        # head-on contact has no "astern" worth the name), or when none of its manoeuvres ends. A
+        # side that is merely predicted short of D_b is kept: late detections make those
+        # predictions poor, and swapping to cross ahead of a contact is the worst way to be wrong.
         candidates = [(s, side, sided) for sided in (True, False) for s in speeds for side in (1, -1)]
         for s, side, sided_pass in candidates:
-            if not sided_pass and best is not None:
-                break
+            if not sided_pass and best is not None and best[0][1] is False:
+                break  # the configured side has a manoeuvre that ends: keep to it
             if s == 0.0 and side == -1:
                 continue  # stopped, the side does not matter
             ok, astern, _ = admissible(courses, s, threats, p.horizon_s)
             i = follow_boundary(ok, centre, side) if ok[centre] else _first(ok, centre, side)
+            if i is None and s == 0.0 and best is not None:
+                # Stopping needs no course: weighed against a manoeuvre found (one that may never
+                # end); with none at all, the escape below does better, re-planned every cycle.
+                i = centre
             if i is None:
                 continue
             sided = sided_pass and p.passing != "fastest" and i != centre and moving
@@ -361,9 +365,14 @@ class Avoidance:
             loss, cpas, turned = rollout(
                 own, goal, threats, p, self.limits, speed_mps, s, side if i != centre else 1
             )
-            # Safety first (the predicted shortfall below D_b), then the time loss.
+            # Safety first: the predicted shortfall below D_b itself; then whether the manoeuvre ever
+            # ends (running alongside a contact as fast as we are keeps every inflated circle and
+            # never passes it: the contact drops out of the sonar's sector and the return meets it
+            # unseen); then the shortfall below the circles inflated by the estimates' uncertainty;
+            # then the time loss.
+            nominal = max(0.0, *(p.safe_distance_m - 0.5 - cpas[t.track_id] for t in threats))
             deficit = max(0.0, *(t.d_b_m - p.margin_m - 0.5 - cpas[t.track_id] for t in threats))
-            score = (round(deficit, 1), min(loss, 1e6))
+            score = (round(nominal, 1), not math.isfinite(loss), round(deficit, 1), min(loss, 1e6))
             if best is None or score < best[0]:
                 side_name = "none" if i == centre else ("starboard" if side > 0 else "port")
                 best = (score, side, s, Prediction(round(loss, 2), cpas, round(turned, 1), s, side_name))
