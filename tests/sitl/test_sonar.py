@@ -85,10 +85,10 @@ def test_encounter_over_vcan0(stack_factory, tmp_path, d_b):
     cpa = min(_distance(s) for s in truth)
     final = truth[-1]["own"]
     print(f"CPA {cpa:.1f} m (D_b {d_b}), turn point reached at {t_end:.0f} s, east {final['east_m']:.2f} m")
-    # P1 keeps D_b. P2 (D_b = 50 m) does not, yet: the contact is confirmed at about 73 m, the 2-sigma
-    # inflation of a young track leaves no course that keeps 50 m, and the vehicle passes at about
-    # 45 m (bench avoidance: 7 of 10 tracked P2 runs below D_b). Issue 5 stays open on this; the test
-    # holds the measured behaviour, a pass with no collision margin lost.
+    # P1 keeps D_b. P2 (D_b = 50 m) is held to 0.85 D_b: the contact is confirmed at 70-85 m and the
+    # 2-sigma inflation of a young track leaves few courses that keep 50 m (bench avoidance, bus-free
+    # with the tracker: 9 of 10 P2 runs at or above D_b, the tenth at 46.9 m; over vcan0 it passed
+    # at about 45 m before the track score and the planner's ranking of manoeuvres that never end).
     assert cpa >= (d_b if d_b <= 25.0 else 0.85 * d_b)
     assert reached.seq == 1
     assert abs(final["east_m"]) < 2.5  # back on the preset track (east = 0) at its end
