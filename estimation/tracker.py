@@ -351,14 +351,13 @@ class Tracker:
                 self.update(t, d)
                 t.hits.append(True)
                 t.misses = 0
-            elif covered is None or not t.confirmed or covered(t):
-                t.hits.append(False)
-                t.misses += 1
-                t.last_nis = None
-                t.score += math.log(1 - p.design_p_detect)
-            else:
-                t.last_nis = None
             t.coasting = i not in pairs and covered is not None and t.confirmed and not covered(t)
+            if i not in pairs:
+                t.last_nis = None
+                if not t.coasting:
+                    t.hits.append(False)
+                    t.misses += 1
+                    t.score += math.log(1 - p.design_p_detect)
             self.predict(t, t_s)
             if not t.confirmed:
                 if p.confirmation == "score":
