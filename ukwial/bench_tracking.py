@@ -257,19 +257,25 @@ def evaluate(sc: BenchScenario, runs: int, seed0: int, params: TrackerParams | N
         den = np.sqrt(np.mean([b[i] ** 2 for _, b in after]))
         ratios[name] = round(float(num / den), 3)
 
-    def band_fraction(key: str, dof: int) -> tuple[float, list[float]]:
-        lo, hi = chi2.ppf([0.025, 0.975], dof * runs) / runs
+    def band_fraction(key: str, dof: int) -> tuple[float, list[float], list[float]]:
+        """The fraction of scans whose average over the runs that have a value lies in the two-sided
+        95 % band of that average. The band is the one for the number of values averaged at that
+        scan: with P_d = 0.8 about 80 of 100 runs have a NIS at a scan, and the band for 80 is wider
+        than the one for 100 (skipping those scans, as before, left the cluttered ANIS undefined)."""
+        lo_all, hi_all = chi2.ppf([0.025, 0.975], dof * runs) / runs
         means, inside = [], 0
         steps = 0
         for k in range(k0, sc.scans):
             vals = [r[key][k] for r in results if r[key][k] is not None]
-            if len(vals) < 0.9 * runs:
+            if len(vals) < 0.5 * runs:
                 continue
+            n = len(vals)
+            lo, hi = chi2.ppf([0.025, 0.975], dof * n) / n
             m = float(np.mean(vals))
             means.append(m)
             steps += 1
             inside += lo <= m <= hi
-        return (inside / steps if steps else 0.0), [round(float(lo), 3), round(float(hi), 3)], means
+        return (inside / steps if steps else 0.0), [round(float(lo_all), 3), round(float(hi_all), 3)], means
 
     nees_frac, nees_band, nees_means = band_fraction("nees", 4)
     nis_frac, nis_band, nis_means = band_fraction("nis", 2)
@@ -481,16 +487,21 @@ def accuracy_against_stonesoup(runs: int, seed: int) -> dict[str, Any]:
             g = [truths[k]]
             ours_g.append(gospa(ours, g))
             ss_g.append(gospa(ss_tracks[k], g))
-            for est, sink in ((ours, ours_e), (ss_tracks[k], ss_e)):
+            # The RMSE is of the track nearest the truth among every track each tracker holds: Stone
+            # Soup's MultiTargetTracker here has no confirmation and reports all of its tracks, so
+            # taking only our confirmed ones would charge us, and not it, for the scans a restarted
+            # track spends tentative (GOSPA above is where unconfirmed and false tracks count).
+            ours_all = [tr.x for tr in tracker.tracks]
+            for est, sink in ((ours_all, ours_e), (ss_tracks[k], ss_e)):
                 if est:
                     sink.append(min(float(np.hypot(*(e[:2] - truths[k][:2]))) for e in est))
     return {
         "gospa_mean_m": {
-            "ours": round(float(np.mean(ours_g)), 3),
-            "stonesoup": round(float(np.mean(ss_g)), 3),
+            "ours": round(float(np.mean(ours_g)), 4),
+            "stonesoup": round(float(np.mean(ss_g)), 4),
         },
         "position_rmse_m": {
-            "ours": round(float(np.sqrt(np.mean(np.square(ours_e)))), 3),
-            "stonesoup": round(float(np.sqrt(np.mean(np.square(ss_e)))), 3),
+            "ours": round(float(np.sqrt(np.mean(np.square(ours_e)))), 4),
+            "stonesoup": round(float(np.sqrt(np.mean(np.square(ss_e)))), 4),
         },
     }
