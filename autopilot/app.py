@@ -34,8 +34,9 @@ from drivers.canbus import PRIORITY_HIGH, DroneCANPort, data_type_id
 from drivers.dvl import DvlClient, DvlVelocity
 from drivers.ping360 import DetectorParams, Echo, Ping360Client, Pose, cfar, cluster
 from drivers.thrusters import ESC_COUNT, EscStatusSample, esc_status_from_dronecan, raw_command
+from estimation.coverage import SectorCoverage
 from estimation.navigation import Navigator, OwnShip
-from estimation.tracker import ContactEstimate, Detection, Track, Tracker, estimate
+from estimation.tracker import ContactEstimate, Detection, Tracker, estimate
 
 log = logging.getLogger(__name__)
 
@@ -232,15 +233,15 @@ class AutopilotApp:
             for d in found
         ]
         profile = self.sonar.profile
-        edge = math.radians(profile.half_sector_deg - 3.0)
-
-        def covered(track: Track) -> bool:
-            # Only a sweep that could have seen a track counts its miss (not a contact left abeam).
-            dn, de = track.x[0] - own.north_m, track.x[1] - own.east_m
-            b = math.remainder(math.atan2(de, dn) - own.heading_rad - centre, 2 * math.pi)
-            return math.hypot(dn, de) <= profile.range_m and abs(b) <= edge
-
-        confirmed = self.tracker.step(own.stamp_s, dets, covered)
+        coverage = SectorCoverage(
+            own.north_m,
+            own.east_m,
+            own.heading_rad,
+            centre,
+            math.radians(profile.half_sector_deg),
+            profile.range_m,
+        )
+        confirmed = self.tracker.step(own.stamp_s, dets, coverage)
         self.sweeps.append((own.stamp_s, len(dets), tuple(t.track_id for t in confirmed)))
         log.debug(
             "sweep t=%.1f dets=%s tracks=%s",

@@ -27,13 +27,14 @@ UKF's sigma-point updates per scan.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
 from scipy.optimize import linear_sum_assignment
 from scipy.stats import chi2
+
+from estimation.coverage import SectorCoverage
 
 
 def wrap(a: float) -> float:
@@ -238,8 +239,14 @@ class Tracker:
         S = H @ track.cov @ H.T + noise(det)
         return residual(np.array([det.range_m, det.bearing_rad]), measure(track.x, det)), S
 
-    def associate(self, detections: list[Detection]) -> dict[int, int]:
+    def associate(
+        self, detections: list[Detection], coverage: SectorCoverage | None = None, t_s: float | None = None
+    ) -> dict[int, int]:
         """Track index -> detection index, by GNN over gated pairs (cost: NIS + log det S).
+
+        With the sweep's ``coverage``, the cost and the gated statistic also carry -2 ln P_in, P_in
+        the probability that the track (predicted to the sweep's end ``t_s``) was inside what the
+        sweep saw: a detection's likelihood of coming from a track is P_in N(y; 0, S).
 
         The innovation of every track against every detection, vectorised over detections: for
         a track (n, e) and a detection from (n_o, e_o, psi_o), H = [[dn/r, de/r], [-de/r^2, dn/r^2]]
@@ -255,7 +262,13 @@ class Tracker:
         stamps = np.array([d.stamp_s for d in detections])
         q2 = self.params.accel_noise_mps2**2
         cost = np.full((len(self.tracks), len(detections)), big)
+        end = float(stamps.max()) if t_s is None else t_s
         for i, t in enumerate(self.tracks):
+            outside = 0.0
+            if coverage is not None:
+                F, Q = transition(max(end - t.stamp_s, 0.0), self.params.accel_noise_mps2)
+                p_in = coverage.probability(F @ t.x, F @ t.cov @ F.T + Q)
+                outside = -2.0 * math.log(max(p_in, 1e-12))
             # Each detection of a sweep has its own ping time: predict the position block to it.
             dt = np.maximum(stamps - t.stamp_s, 0.0)
             pn = t.x[0] + t.x[2] * dt
@@ -281,6 +294,7 @@ class Tracker:
             S[:, 1, 1] += b_var
             det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
             nis = (S[:, 1, 1] * y0 * y0 - (S[:, 0, 1] + S[:, 1, 0]) * y0 * y1 + S[:, 0, 0] * y1 * y1) / det
+            nis = nis + outside
             ok = nis <= self.gate
             if sum(t.hits) == 1:
                 # A track born from one detection has no velocity yet: also bound the speed its second
@@ -290,8 +304,26 @@ class Tracker:
                 reach = self.params.max_speed_mps * dt + 3.0 * np.sqrt(np.trace(P[:2, :2]) + r_var)
                 ok &= np.hypot(zn - t.x[0], ze - t.x[1]) <= reach
             cost[i, ok] = nis[ok] + np.log(det[ok])
-        rows, cols = linear_sum_assignment(cost)
-        return {int(i): int(j) for i, j in zip(rows, cols, strict=True) if cost[i, j] < big}
+        # Tracks with two or more detections are assigned first, one-detection tracks then share out
+        # what is left. A one-detection track has no velocity, so its gate is wide and cheap to
+        # enter: left to compete, the contact's own fresh track (started from its second detection,
+        # below) takes its third detection from the track that holds the first two whenever that
+        # track's two-point velocity is off by a sigma or two, and the contact's history restarts.
+        pairs: dict[int, int] = {}
+        taken: set[int] = set()
+        for rows_sel in (
+            [i for i, t in enumerate(self.tracks) if sum(t.hits) > 1],
+            [i for i, t in enumerate(self.tracks) if sum(t.hits) <= 1],
+        ):
+            cols_sel = [j for j in range(len(detections)) if j not in taken]
+            if not rows_sel or not cols_sel:
+                continue
+            sub = cost[np.ix_(rows_sel, cols_sel)]
+            for a, b in zip(*linear_sum_assignment(sub), strict=True):
+                if sub[a, b] < big:
+                    pairs[rows_sel[a]] = cols_sel[b]
+                    taken.add(cols_sel[b])
+        return pairs
 
     def update(self, track: Track, det: Detection) -> None:
         y, S = self._innovation(track, det)
@@ -330,16 +362,16 @@ class Tracker:
         return track
 
     def step(
-        self, t_s: float, detections: list[Detection], covered: Callable[[Track], bool] | None = None
+        self, t_s: float, detections: list[Detection], coverage: SectorCoverage | None = None
     ) -> list[Track]:
         """One scan (a sonar sweep) ending at ``t_s``. Detections keep their own ping times: the
         association predicts each track to each detection's time, each update happens at its
-        detection's time, and then every track is predicted to ``t_s``. ``covered`` says whether the
+        detection's time, and then every track is predicted to ``t_s``. ``coverage`` says whether the
         sweep could have seen a track: a confirmed one outside the sonar's sector or range (a contact
         abeam after a turn) coasts without counting misses, until its covariance grows too large;
         tentative tracks count every miss, so clutter still dies in two sweeps."""
         p = self.params
-        pairs = self.associate(detections)
+        pairs = self.associate(detections, coverage, t_s)
         # A detection that gives a one-detection track its second point also starts a track of its
         # own: with a single point the velocity is unknown, so a false echo's fresh track can take a
         # contact's detection, and without this the contact would lose that detection to it.
@@ -351,7 +383,7 @@ class Tracker:
                 self.update(t, d)
                 t.hits.append(True)
                 t.misses = 0
-            t.coasting = i not in pairs and covered is not None and t.confirmed and not covered(t)
+            t.coasting = i not in pairs and coverage is not None and t.confirmed and not coverage.covers(t.x)
             if i not in pairs:
                 t.last_nis = None
                 if not t.coasting:

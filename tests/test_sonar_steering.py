@@ -10,7 +10,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from autopilot.modes import Mode
 from autopilot.vehicle import CoreParams, VehicleCore
 from estimation.navigation import OwnShip
-from ukwial.encounter import SyntheticSonar, _command, _covered, _scan_slice
+from ukwial.encounter import SyntheticSonar, _command, _coverage, _scan_slice
 
 
 def own(heading_deg, north=0.0, east=0.0):
@@ -41,8 +41,8 @@ def test_synthetic_sonar_centre_is_clamped_and_covers_what_it_sweeps():
     assert SyntheticSonar().centre_rad(1.0) == 0.0
     me = own(0.0)
     abeam = np.array([0.0, 60.0, 0.0, 0.0])  # 90 deg to starboard, outside a sector on the bow
-    assert not _covered(abeam, me, sonar, 0.0)
-    assert _covered(abeam, me, sonar, math.radians(60.0))
+    assert not _coverage(me, sonar, 0.0).covers(abeam)
+    assert _coverage(me, sonar, math.radians(60.0)).covers(abeam)
     rng = np.random.default_rng(1)
     found = []
     for k in range(81):  # one 8.1 s sweep in 0.1 s slices

@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from estimation.coverage import SectorCoverage
 from estimation.tracker import (
     Detection,
     Tracker,
@@ -22,6 +23,8 @@ from estimation.tracker import (
 )
 
 ONE_DEG = math.radians(1.0)
+EVERYWHERE = SectorCoverage(0.0, 0.0, 0.0, 0.0, math.pi, 1e6)
+NOWHERE = SectorCoverage(0.0, 0.0, 0.0, 0.0, math.pi, 0.0)
 
 
 def det(r, b, *, t=0.0, own=(0.0, 0.0, 0.0), sr=0.5, sb=ONE_DEG):
@@ -254,6 +257,25 @@ def test_a_second_detection_also_starts_its_own_track_a_later_one_does_not():
     assert sorted(t.hits for t in tracker.tracks) == [[True, False], [True, True, True]]
 
 
+def test_a_track_with_a_velocity_is_assigned_before_a_one_detection_track():
+    """A contact closes 3 m in one scan and then stops. Its third detection is nearer, by NIS + log
+    det S, to the fresh track its second detection started (which sits on it) than to the track that
+    holds its first two (whose two-point velocity overshoots). The track with the history keeps it."""
+    tracker = Tracker()
+    tracker.step(0.0, [det(100.0, 0.0, t=0.0)])
+    tracker.step(3.0, [det(97.0, 0.0, t=3.0)])
+    third = det(97.0, 0.0, t=6.0)
+    costs = {}
+    for t in tracker.tracks:
+        c = copy.deepcopy(t)
+        tracker.predict(c, third.stamp_s)
+        y, S = tracker._innovation(c, third)
+        costs[sum(t.hits)] = float(y @ np.linalg.solve(S, y)) + math.log(np.linalg.det(S))
+    assert costs[1] < costs[2] < tracker.gate  # alone on cost the fresh track would win
+    tracker.step(6.0, [third])
+    assert sorted(t.hits for t in tracker.tracks) == [[True, False], [True, True, True]]
+
+
 def test_one_detection_track_is_not_dropped_by_its_speed_prior_before_its_second_miss():
     """A sweep ends up to a period after its ping: after one miss a one-detection track has coasted
     nearly two periods on a 1.5 m/s speed prior, past the covariance limit, and must still live."""
@@ -279,17 +301,17 @@ def _confirmed_crossing(p):
 def test_a_confirmed_contact_outside_the_sector_coasts_to_the_longer_limit():
     p = TrackerParams()
     # Seven empty sweeps: misses count only where the sonar could have seen the contact.
-    for covered, survives in ((True, False), (False, True)):
+    for coverage, survives in ((EVERYWHERE, False), (NOWHERE, True)):
         tracker = _confirmed_crossing(p)
         for k in range(5, 12):
-            tracker.step(k * 8.0, [], lambda tr, c=covered: c)
+            tracker.step(k * 8.0, [], coverage)
         assert bool(tracker.tracks) == survives
     tracker = _confirmed_crossing(p)
     k, sigma = 5, 0.0
     while tracker.tracks:
         sigma = math.sqrt(tracker.tracks[0].cov[0, 0] + tracker.tracks[0].cov[1, 1])
         assert sigma <= p.max_coast_sigma_m
-        tracker.step(k * 8.0, [], lambda tr: False)
+        tracker.step(k * 8.0, [], NOWHERE)
         k += 1
     assert sigma > p.max_position_sigma_m  # it outlived the in-coverage limit
 
@@ -329,3 +351,41 @@ def test_cpa_sigma_on_a_collision_course_is_the_miss_distance_spread():
     assert np.allclose(np.abs(g[:2]), [math.sqrt(0.5), math.sqrt(0.5)])
     assert np.abs(g[2:]).max() > 50  # and a 1 m/s velocity error by about TCPA x sin 45 deg
     assert np.abs(kinematics_jacobian_numeric(x, own)[6, :2]).max() < 1e-3
+
+
+def test_sector_coverage_probability_and_covers():
+    sweep = SectorCoverage(0.0, 0.0, math.radians(30.0), 0.0, math.radians(60.0), 120.0)
+    cov = np.diag([4.0, 4.0, 0.1, 0.1])
+
+    def at(b_deg, r=50.0):
+        return np.array([r * math.cos(math.radians(b_deg)), r * math.sin(math.radians(b_deg)), 0, 0])
+
+    assert sweep.probability(at(30.0), cov) == pytest.approx(1.0, abs=1e-6)
+    assert sweep.probability(at(90.0), cov) == pytest.approx(0.5, abs=1e-6)  # on the edge
+    assert sweep.probability(at(30.0, 120.0), cov) == pytest.approx(0.5, abs=1e-6)  # at full range
+    assert sweep.probability(at(-60.0), cov) < 1e-6  # abeam to port of a bow at 30 deg
+    assert sweep.covers(at(88.0)) is False  # inside the sector, but within the turn margin
+    assert sweep.covers(at(80.0)) and not sweep.covers(at(30.0, 130.0))
+
+
+def test_a_coasting_track_abeam_does_not_take_a_false_echo_inside_the_sector():
+    """A confirmed contact left abeam after a turn coasts with a growing covariance. A false echo
+    inside the sector but inside that track's gate is not an update of it: the sweep could hardly
+    have seen the contact there."""
+    p = TrackerParams()
+    sweep = SectorCoverage(0.0, 0.0, 0.0, 0.0, math.radians(60.0), 120.0)
+    results = {}
+    for coverage in (None, sweep):
+        tracker = Tracker(p)
+        x = np.array([0.0, -40.0, 0.0, 0.0])  # abeam to port, 40 m
+        track = tracker.initiate(det(40.0, -math.pi / 2))
+        track.ekf.x, track.ekf.P = x, np.diag([60.0, 60.0, 0.3, 0.3])
+        track.confirmed, track.hits = True, [True] * 6
+        tracker.tracks = [track]
+        echo = det(35.0, math.radians(-58.0), t=1.0)
+        y, S = tracker._innovation(track, echo)
+        assert float(y @ np.linalg.solve(S, y)) < tracker.gate  # the plain gate lets it in
+        tracker.step(1.0, [echo], coverage)
+        results[coverage is None] = sum(track.hits)
+        assert track in tracker.tracks
+    assert results == {True: 7, False: 6}

@@ -20,6 +20,7 @@ from autopilot.avoidance.constrain import AvoidanceParams
 from autopilot.avoidance.manoeuvre import Phase
 from autopilot.modes import Mode
 from autopilot.vehicle import CoreParams, VehicleCore
+from estimation.coverage import SectorCoverage
 from estimation.navigation import OwnShip
 from estimation.tracker import (
     KINEMATICS,
@@ -184,7 +185,7 @@ def run_encounter(
         else:
             pending += _scan_slice(xs, own, t, dt, sonar, rng, centre)
             if t >= next_scan:
-                trk.step(t, pending, lambda tr, own=own, c=centre: _covered(tr.x, own, sonar, c))
+                trk.step(t, pending, _coverage(own, sonar, centre))
                 pending = []
                 next_scan += sonar.period_s
                 centre = sonar.centre_rad(core.sonar_centre_rad(own))
@@ -269,17 +270,11 @@ def nominal_arrival(scenario: Scenario, tick_hz: float = 25.0) -> float:
     return r.arrival_s
 
 
-def _covered(
-    x: np.ndarray,
-    own: OwnShip,
-    sonar: SyntheticSonar,
-    centre_rad: float = 0.0,
-    margin_rad: float = math.radians(3.0),
-) -> bool:
-    """Whether the sweep just ended could have seen a contact at x (inside range and sector)."""
-    dn, de = x[0] - own.north_m, x[1] - own.east_m
-    b = math.remainder(math.atan2(de, dn) - own.heading_rad - centre_rad, 2 * math.pi)
-    return math.hypot(dn, de) <= sonar.max_range_m and abs(b) <= sonar.half_sector_rad - margin_rad
+def _coverage(own: OwnShip, sonar: SyntheticSonar, centre_rad: float = 0.0) -> SectorCoverage:
+    """What the sweep just ended could have seen (range and sector from the pose at its end)."""
+    return SectorCoverage(
+        own.north_m, own.east_m, own.heading_rad, centre_rad, sonar.half_sector_rad, sonar.max_range_m
+    )
 
 
 def _scan_slice(
