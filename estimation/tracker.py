@@ -248,7 +248,7 @@ class Tracker:
         the probability that the track (predicted to the sweep's end ``t_s``) was inside what the
         sweep saw: a detection's likelihood of coming from a track is P_in N(y; 0, S).
 
-        The innovation of every track against every detection, vectorised over detections: for
+        The innovation of every track against every detection, vectorised over both: for
         a track (n, e) and a detection from (n_o, e_o, psi_o), H = [[dn/r, de/r], [-de/r^2, dn/r^2]]
         on the position block, S = H P_pos H^T + R, and the 2x2 inverse in closed form.
         """
@@ -261,49 +261,53 @@ class Tracker:
         b_var = np.array([d.bearing_sigma_rad**2 + d.heading_sigma_rad**2 for d in detections])
         stamps = np.array([d.stamp_s for d in detections])
         q2 = self.params.accel_noise_mps2**2
-        cost = np.full((len(self.tracks), len(detections)), big)
         end = float(stamps.max()) if t_s is None else t_s
-        for i, t in enumerate(self.tracks):
-            outside = 0.0
-            if coverage is not None:
+        X = np.array([t.x for t in self.tracks])  # (T, 4)
+        P = np.array([t.cov for t in self.tracks])  # (T, 4, 4)
+        born = np.array([t.stamp_s for t in self.tracks])
+        one_hit = np.array([sum(t.hits) == 1 for t in self.tracks])
+        outside = np.zeros(len(self.tracks))
+        if coverage is not None:
+            for i, t in enumerate(self.tracks):
                 F, Q = transition(max(end - t.stamp_s, 0.0), self.params.accel_noise_mps2)
                 p_in = coverage.probability(F @ t.x, F @ t.cov @ F.T + Q)
-                outside = -2.0 * math.log(max(p_in, 1e-12))
-            # Each detection of a sweep has its own ping time: predict the position block to it.
-            dt = np.maximum(stamps - t.stamp_s, 0.0)
-            pn = t.x[0] + t.x[2] * dt
-            pe = t.x[1] + t.x[3] * dt
-            P = t.cov
-            Ppp = (
-                P[:2, :2][None]
-                + dt[:, None, None] * (P[:2, 2:] + P[2:, :2])[None]
-                + (dt * dt)[:, None, None] * P[2:, 2:][None]
-            )
-            Ppp = Ppp + (q2 * dt**3 / 3)[:, None, None] * np.eye(2)[None]
-            dn, de = pn - own[:, 0], pe - own[:, 1]
-            r2 = np.maximum(dn * dn + de * de, 1e-9)
-            r = np.sqrt(r2)
-            y0 = z[:, 0] - r
-            y1 = np.arctan2(
-                np.sin(z[:, 1] - (np.arctan2(de, dn) - own[:, 2])),
-                np.cos(z[:, 1] - (np.arctan2(de, dn) - own[:, 2])),
-            )
-            h = np.stack([np.stack([dn / r, de / r], 1), np.stack([-de / r2, dn / r2], 1)], 1)  # (M, 2, 2)
-            S = h @ Ppp @ h.transpose(0, 2, 1)
-            S[:, 0, 0] += r_var
-            S[:, 1, 1] += b_var
-            det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
-            nis = (S[:, 1, 1] * y0 * y0 - (S[:, 0, 1] + S[:, 1, 0]) * y0 * y1 + S[:, 0, 0] * y1 * y1) / det
-            nis = nis + outside
-            ok = nis <= self.gate
-            if sum(t.hits) == 1:
-                # A track born from one detection has no velocity yet: also bound the speed its second
-                # detection implies, or a false echo's tentative track captures the real contact.
-                b = z[:, 1] + own[:, 2]
-                zn, ze = own[:, 0] + z[:, 0] * np.cos(b), own[:, 1] + z[:, 0] * np.sin(b)
-                reach = self.params.max_speed_mps * dt + 3.0 * np.sqrt(np.trace(P[:2, :2]) + r_var)
-                ok &= np.hypot(zn - t.x[0], ze - t.x[1]) <= reach
-            cost[i, ok] = nis[ok] + np.log(det[ok])
+                outside[i] = -2.0 * math.log(max(p_in, 1e-12))
+        # Each detection of a sweep has its own ping time: predict each track's position block to it.
+        dt = np.maximum(stamps[None, :] - born[:, None], 0.0)  # (T, M)
+        pn = X[:, 0:1] + X[:, 2:3] * dt
+        pe = X[:, 1:2] + X[:, 3:4] * dt
+        cross = (P[:, :2, 2:] + P[:, 2:, :2])[:, None]
+        Ppp = (
+            P[:, None, :2, :2]
+            + dt[..., None, None] * cross
+            + (dt * dt)[..., None, None] * P[:, None, 2:, 2:]
+            + (q2 * dt**3 / 3)[..., None, None] * np.eye(2)
+        )  # (T, M, 2, 2)
+        dn, de = pn - own[None, :, 0], pe - own[None, :, 1]
+        r2 = np.maximum(dn * dn + de * de, 1e-9)
+        r = np.sqrt(r2)
+        y0 = z[None, :, 0] - r
+        y1 = np.remainder(z[None, :, 1] - (np.arctan2(de, dn) - own[None, :, 2]) + np.pi, 2 * np.pi) - np.pi
+        h = np.stack([np.stack([dn / r, de / r], -1), np.stack([-de / r2, dn / r2], -1)], -2)  # (T, M, 2, 2)
+        S = h @ Ppp @ np.swapaxes(h, -1, -2)
+        S[..., 0, 0] += r_var[None]
+        S[..., 1, 1] += b_var[None]
+        det = S[..., 0, 0] * S[..., 1, 1] - S[..., 0, 1] * S[..., 1, 0]
+        nis = (
+            S[..., 1, 1] * y0 * y0 - (S[..., 0, 1] + S[..., 1, 0]) * y0 * y1 + S[..., 0, 0] * y1 * y1
+        ) / det
+        nis = nis + outside[:, None]
+        ok = nis <= self.gate
+        if one_hit.any():
+            # A track born from one detection has no velocity yet: also bound the speed its second
+            # detection implies, or a false echo's tentative track captures the real contact.
+            bt = z[:, 1] + own[:, 2]
+            zn, ze = own[:, 0] + z[:, 0] * np.cos(bt), own[:, 1] + z[:, 0] * np.sin(bt)
+            spread = (P[:, 0, 0] + P[:, 1, 1])[:, None] + r_var[None]
+            reach = self.params.max_speed_mps * dt + 3.0 * np.sqrt(spread)
+            near = np.hypot(zn[None] - X[:, 0:1], ze[None] - X[:, 1:2]) <= reach
+            ok &= near | ~one_hit[:, None]
+        cost = np.where(ok, nis + np.log(np.where(ok, det, 1.0)), big)
         # Tracks with two or more detections are assigned first, one-detection tracks then share out
         # what is left. A one-detection track has no velocity, so its gate is wide and cheap to
         # enter: left to compete, the contact's own fresh track (started from its second detection,
