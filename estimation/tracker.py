@@ -60,7 +60,10 @@ class Detection:
 @dataclass(frozen=True)
 class TrackerParams:
     accel_noise_mps2: float = 0.02  # nearly-constant velocity: white acceleration, m/s^2 per sqrt(Hz)
-    initial_speed_sigma_mps: float = 1.5
+    # Per axis: the RMS speed of this prior (sigma sqrt 2 = 1.41 m/s) is about the fastest contact
+    # expected (1.5 m/s). A wider one (1.5 per axis was the default) spreads a one-detection track's
+    # gate over false echoes and scores a contact's early detections low, so it confirms later.
+    initial_speed_sigma_mps: float = 1.0
     max_speed_mps: float = 2.0  # of any contact worth tracking underwater (the two-point speed gate)
     filter: str = "ekf"  # or "ukf" (filterpy's UnscentedKalmanFilter, Merwe sigma points)
     gate_probability: float = 0.999
@@ -69,7 +72,10 @@ class TrackerParams:
     # about two false echoes per sweep of 125 m x 120 deg), and Wald's error probabilities.
     design_p_detect: float = 0.85
     clutter_density_per_m_rad: float = 0.008
-    false_track_probability: float = 1e-3  # alpha: a tentative track of false echoes confirming
+    # alpha: a tentative track of false echoes confirming. A false contact costs a needless
+    # manoeuvre, a late real one a pass inside D_b: 1e-2 against 1e-3 confirms about one sweep
+    # sooner and doubles the false contacts per hour (ukwial bench tracking, ukwial campaign).
+    false_track_probability: float = 1e-2
     missed_track_probability: float = 0.01  # beta: a real contact's tentative track dropped
     confirm_m: int = 4  # m_of_n: 3 of 5 lets clutter at one or two false echoes per scan form tracks
     confirm_n: int = 5
@@ -330,15 +336,6 @@ class Tracker:
         return pairs
 
     def update(self, track: Track, det: Detection) -> None:
-        y, S = self._innovation(track, det)
-        track.last_nis = float(y @ np.linalg.solve(S, y))  # from the prior innovation
-        p = self.params
-        track.score += (
-            math.log(p.design_p_detect / p.clutter_density_per_m_rad)
-            - math.log(2 * math.pi)
-            - 0.5 * math.log(max(float(np.linalg.det(S)), 1e-300))
-            - 0.5 * track.last_nis
-        )
         z = np.array([det.range_m, det.bearing_rad])
         if isinstance(track.ekf, UnscentedKalmanFilter):
             # filterpy's UKF update is not in Joseph form and never symmetrises: check_covariance below.
@@ -349,6 +346,16 @@ class Tracker:
             track.ekf.update(
                 z, jacobian, measure, R=noise(det), args=(det,), hx_args=(det,), residual=residual
             )
+        # filterpy keeps the prior innovation and its covariance (and inverse) of the update it ran.
+        y, S, SI = np.ravel(track.ekf.y), track.ekf.S, track.ekf.SI
+        track.last_nis = float(y @ SI @ y)
+        p = self.params
+        track.score += (
+            math.log(p.design_p_detect / p.clutter_density_per_m_rad)
+            - math.log(2 * math.pi)
+            - 0.5 * math.log(max(float(np.linalg.det(S)), 1e-300))
+            - 0.5 * track.last_nis
+        )
         try:
             track.ekf.P = check_covariance(track.ekf.P)
         except CovarianceError:

@@ -278,13 +278,15 @@ def test_a_track_with_a_velocity_is_assigned_before_a_one_detection_track():
 
 def test_one_detection_track_is_not_dropped_by_its_speed_prior_before_its_second_miss():
     """A sweep ends up to a period after its ping: after one miss a one-detection track has coasted
-    nearly two periods on a 1.5 m/s speed prior, past the covariance limit, and must still live."""
+    nearly two periods on a 1.5 m/s (per axis) speed prior, past the covariance limit, and must still
+    live."""
     scans = list(crossing_scans("101", period=8.1, lag=7.0))
-    tracker = Tracker()
+    p = TrackerParams(initial_speed_sigma_mps=1.5)
+    tracker = Tracker(p)
     for t, dets in scans[:2]:
         tracker.step(t, dets)
     (track,) = tracker.tracks
-    assert math.sqrt(track.cov[0, 0] + track.cov[1, 1]) > TrackerParams().max_position_sigma_m
+    assert math.sqrt(track.cov[0, 0] + track.cov[1, 1]) > p.max_position_sigma_m
     tracker.step(*scans[2])
     assert any(sum(t.hits) == 2 for t in tracker.tracks)
 
@@ -324,8 +326,8 @@ def test_track_score_parameters_are_validated():
     with pytest.raises(ValueError):
         TrackerParams(max_coast_sigma_m=10.0).validate()
     p = TrackerParams()
-    assert p.confirm_score == pytest.approx(math.log(0.99 / 1e-3))
-    assert p.drop_score == pytest.approx(math.log(0.01 / 0.999))
+    assert p.confirm_score == pytest.approx(math.log(0.99 / 1e-2))
+    assert p.drop_score == pytest.approx(math.log(0.01 / 0.99))
 
 
 @pytest.mark.parametrize(
