@@ -208,7 +208,10 @@ class AutopilotApp:
         c = self.config.sonar
         pose = Pose(own.stamp_s, own.north_m, own.east_m, own.heading_rad, math.radians(c.heading_sigma_deg))
         # The centre for the next sweep (it takes effect when the sweep under way ends).
-        self.sonar.steer(self.core.sonar_centre_rad(own) if c.steer == "track" else 0.0)
+        profile = self.sonar.profile
+        self.sonar.steer(
+            self.core.sonar_centre_rad(own, c.steer, math.radians(profile.half_sector_deg), profile.range_m)
+        )
         pings, swept = self.sonar.poll(time.monotonic(), pose)
         for p in pings:
             self._echoes += cfar(p, self._detector)
@@ -232,7 +235,6 @@ class AutopilotApp:
             )
             for d in found
         ]
-        profile = self.sonar.profile
         coverage = SectorCoverage(
             own.north_m,
             own.east_m,

@@ -105,14 +105,16 @@ class SonarSection:
     heading_sigma_deg: float = 0.2
     alert_distance_m: float = 50.0  # COLLISION for contacts whose predicted CPA is inside this
     # "bow": the sector always ahead. "track": in AUTO it is centred on the leg's course, so a vehicle
-    # turned away from its track to avoid one contact still sees others coming along it. Not yet the
-    # default: in 200 campaign runs it did not do better than "bow" (README, issue notes).
-    steer: str = "bow"
+    # turned away from its track to avoid one contact still sees others coming along it. "watch": the
+    # bow kept inside the sector, which turns towards the confirmed contacts that close (a contact
+    # that made the vehicle turn stays in view instead of coasting unseen while the return heads
+    # back to it). Campaign seeds 0-399: runs below 0.9 D_b bow 18, watch 14 (README, issue notes).
+    steer: str = "watch"
 
     def validate(self) -> None:
         parse_host_port(self.address, "sonar.address")
-        if self.steer not in ("track", "bow"):
-            raise ValueError("sonar.steer must be track or bow")
+        if self.steer not in ("track", "bow", "watch"):
+            raise ValueError("sonar.steer must be bow, track or watch")
         if self.profile not in ("long-range", "ping360"):
             raise ValueError("sonar.profile must be long-range or ping360")
         if (

@@ -24,6 +24,7 @@ from autopilot.control import Controller, ControlParams, Demand, wrap
 from autopilot.guidance import GuidanceOutput, GuidanceParams, TrackGuidance, leg_geometry
 from autopilot.modes import MODES, Mode
 from autopilot.setpoint import Setpoint, SetpointError, from_mavlink, velocity_setpoint
+from autopilot.sonar_steering import watch_centre
 from drivers.thrusters import ESC_COUNT, ThrusterLayout, thrust_to_command
 from estimation.navigation import OwnShip
 from estimation.tracker import ContactEstimate
@@ -181,10 +182,21 @@ class VehicleCore:
             return None
         return self.guidance.index
 
-    def sonar_centre_rad(self, own: OwnShip) -> float:
-        """Where the sonar's sector should look, off the bow: along the leg being followed in AUTO
-        (contacts that threaten the track come from there, whichever way avoidance has turned the
-        bow), else dead ahead."""
+    def sonar_centre_rad(
+        self,
+        own: OwnShip,
+        steer: str = "track",
+        half_sector_rad: float = math.radians(60.0),
+        range_m: float = 120.0,
+    ) -> float:
+        """Where the sonar's sector should look, off the bow. "track": along the leg being followed
+        in AUTO (contacts that threaten the track come from there, whichever way avoidance has turned
+        the bow), else dead ahead. "watch": the bow in the sector, turned towards the confirmed
+        contacts that close (``autopilot.sonar_steering``). "bow": dead ahead."""
+        if steer == "bow":
+            return 0.0
+        if steer == "watch":
+            return watch_centre(own.heading_rad, self.contacts, half_sector_rad, range_m)
         index = self.active_index
         if index is None or self.guidance is None:
             return 0.0

@@ -1,5 +1,5 @@
-"""Steering the sonar's sector along the track: where the autopilot asks it to look, and the bus-free
-runner's sonar following the same rule."""
+"""Steering the sonar's sector along the track or towards closing contacts: where the autopilot asks
+it to look, and the bus-free runner's sonar following the same rule."""
 
 import math
 
@@ -8,8 +8,10 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.modes import Mode
+from autopilot.sonar_steering import watch_centre
 from autopilot.vehicle import CoreParams, VehicleCore
 from estimation.navigation import OwnShip
+from estimation.tracker import ContactEstimate
 from ukwial.encounter import SyntheticSonar, _command, _coverage, _scan_slice
 
 
@@ -35,10 +37,10 @@ def test_the_sector_looks_along_the_leg_in_auto_and_ahead_otherwise():
 
 def test_synthetic_sonar_centre_is_clamped_and_covers_what_it_sweeps():
     sonar = SyntheticSonar(p_detect=1.0, clutter_per_scan=0.0, steer="track")
-    assert SyntheticSonar().steer == "bow"  # the default, as [sonar] steer's
+    assert SyntheticSonar().steer == "watch"  # the default, as [sonar] steer's
     assert sonar.centre_rad(math.radians(30.0)) == pytest.approx(math.radians(30.0))
     assert sonar.centre_rad(math.radians(170.0)) == pytest.approx(math.radians(117.0))
-    assert SyntheticSonar().centre_rad(1.0) == 0.0
+    assert SyntheticSonar(steer="bow").centre_rad(1.0) == 0.0
     me = own(0.0)
     abeam = np.array([0.0, 60.0, 0.0, 0.0])  # 90 deg to starboard, outside a sector on the bow
     assert not _coverage(me, sonar, 0.0).covers(abeam)
@@ -52,3 +54,39 @@ def test_synthetic_sonar_centre_is_clamped_and_covers_what_it_sweeps():
     for k in range(81):
         found += _scan_slice({1: abeam}, me, k * 0.1, 0.1, sonar, rng, 0.0)
     assert found == []
+
+
+def contact(bearing_deg, distance_m=60.0, range_rate=-1.0, track_id=1):
+    return ContactEstimate(
+        track_id, 0.0, distance_m, math.radians(bearing_deg), 1.0, 0.0, range_rate, 0.0, 10.0, 60.0, {}, 1.0
+    )
+
+
+def test_watch_turns_the_sector_towards_a_closing_contact_and_keeps_the_bow_in_it():
+    half, rng = math.radians(60.0), 120.0
+    heading = math.radians(45.0)
+    assert watch_centre(heading, [], half, rng) == 0.0
+    # Dead ahead: no need to turn the sector.
+    assert watch_centre(heading, [contact(45.0)], half, rng) == 0.0
+    # 86 deg to port of the bow: the sector turns just enough to hold it 8 deg inside its edge.
+    c = watch_centre(heading, [contact(45.0 - 86.0)], half, rng)
+    assert math.degrees(c) == pytest.approx(-34.0, abs=1.5)
+    # 150 deg to port: out of reach with the bow kept inside (55 deg at most), so the sector goes as
+    # far as a closer contact asks and no further.
+    assert watch_centre(heading, [contact(45.0 - 150.0)], half, rng) == 0.0
+    # Beyond the sonar's range, or opening against closing ones on the other side.
+    assert watch_centre(heading, [contact(45.0 - 86.0, distance_m=150.0)], half, rng) == 0.0
+    both = [contact(45.0 - 86.0, range_rate=0.5, track_id=1), contact(45.0 + 80.0, track_id=2)]
+    assert math.degrees(watch_centre(heading, both, half, rng)) == pytest.approx(28.0, abs=1.5)
+    # The bow stays within 5 deg of the sector's edge whatever is asked.
+    many = [contact(45.0 - 100.0 - k, track_id=k) for k in range(5)]
+    assert abs(watch_centre(heading, many, half, rng)) <= math.radians(55.0) + 1e-9
+
+
+def test_the_core_steers_by_the_configured_rule():
+    core = VehicleCore(CoreParams(), [(100.0, 100.0)])
+    core.contacts = [contact(-86.0)]
+    assert core.sonar_centre_rad(own(0.0), "bow") == 0.0
+    assert core.sonar_centre_rad(own(0.0), "track") == 0.0  # not in AUTO
+    assert math.degrees(core.sonar_centre_rad(own(0.0), "watch")) == pytest.approx(-34.0, abs=1.5)
+    assert SyntheticSonar(steer="watch").centre_rad(math.radians(-34.0)) == pytest.approx(math.radians(-34.0))

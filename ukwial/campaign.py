@@ -157,9 +157,9 @@ def one(job: tuple[int, float, str]) -> dict[str, Any]:
 
 
 def run_campaign(
-    out: Path, runs: int = 1000, seed0: int = 0, workers: int = 2, steer: str = "bow"
+    out: Path, runs: int = 1000, seed0: int = 0, workers: int = 2, steer: str = "watch"
 ) -> dict[str, Any]:
-    """``steer`` is the sonar sector's steering ([sonar] steer): ``bow`` or ``track``."""
+    """``steer`` is the sonar sector's steering ([sonar] steer): ``watch``, ``bow`` or ``track``."""
     from tqdm import tqdm
 
     out.mkdir(parents=True, exist_ok=True)

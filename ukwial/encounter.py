@@ -51,7 +51,7 @@ class SyntheticSonar:
     heading_sigma_rad: float = math.radians(0.2)
     p_detect: float = 0.9
     clutter_per_scan: float = 1.0
-    steer: str = "bow"  # or "track", as the autopilot steers the Ping360's sector ([sonar] steer)
+    steer: str = "watch"  # or "bow" or "track", as the autopilot steers the Ping360's sector ([sonar] steer)
 
     def centre_rad(self, wanted_rad: float) -> float:
         """The sector's centre off the bow, kept short of the stern as the driver keeps it."""
@@ -188,7 +188,8 @@ def run_encounter(
                 trk.step(t, pending, _coverage(own, sonar, centre))
                 pending = []
                 next_scan += sonar.period_s
-                centre = sonar.centre_rad(core.sonar_centre_rad(own))
+                wanted = core.sonar_centre_rad(own, sonar.steer, sonar.half_sector_rad, sonar.max_range_m)
+                centre = sonar.centre_rad(wanted)
             core.contacts = [estimate(tr, me, t, q) for tr in trk.tracks if tr.confirmed]
         out = core.step(own, t)
         phase = out.avoidance.phase if out.avoidance is not None else Phase.TRACK

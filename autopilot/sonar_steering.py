@@ -1,0 +1,55 @@
+"""Where the sector-scanning sonar looks: the centre of its sector off the bow, chosen each sweep.
+
+A Ping360-class sonar sweeps a sector of +-60 deg in about 8 s. Avoidance turns the bow away from a
+contact, and a sector fixed on the bow then loses the contacts that made it turn, and any other
+coming from that side: their tracks coast on a velocity from three or four detections while the
+return to the track heads back towards them. "watch" keeps the bow in the sector (where the vehicle
+is going) and turns the sector, as far as that allows, towards the confirmed contacts that close.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+
+import numpy as np
+
+from estimation.tracker import ContactEstimate
+
+STEERING = ("bow", "track", "watch")
+
+
+def watch_centre(
+    heading_rad: float,
+    contacts: Iterable[ContactEstimate],
+    half_sector_rad: float,
+    range_m: float,
+    bow_margin_rad: float = math.radians(5.0),
+    contact_margin_rad: float = math.radians(8.0),
+    step_rad: float = math.radians(1.0),
+) -> float:
+    """The sector's centre off the bow (radians, starboard positive) that keeps the bow inside the
+    sector by ``bow_margin_rad`` and covers the most closing contacts within ``range_m`` by
+    ``contact_margin_rad`` (the bearing moves during a sweep); contacts drawing away count a quarter.
+    Of the centres that do equally well, the one nearest the bow."""
+    reach = half_sector_rad - bow_margin_rad
+    if reach <= 0:
+        return 0.0
+    bearings, weights = [], []
+    for c in contacts:
+        if not c.distance_m <= range_m:
+            continue
+        b = math.remainder(c.bearing_rad - heading_rad, 2 * math.pi)
+        if not math.isfinite(b):
+            continue
+        bearings.append(b)
+        weights.append(1.0 if c.range_rate_mps < 0 else 0.25)
+    if not bearings:
+        return 0.0
+    n = int(reach / step_rad)
+    centres = np.arange(-n, n + 1) * step_rad
+    centres = centres[np.argsort(np.abs(centres), kind="stable")]  # nearest the bow first
+    b = np.array(bearings)[None, :]
+    inside = np.abs(b - centres[:, None]) <= half_sector_rad - contact_margin_rad
+    score = inside.astype(float) @ np.array(weights)
+    return float(centres[int(np.argmax(score))])
