@@ -1,12 +1,13 @@
 """``ukwial bench cycle``: compute time of the tracker plus avoidance per control cycle, 1-30 contacts.
 
 The autopilot's loop runs at the AHRS rate (50 Hz). Every cycle it predicts each confirmed track to
-the cycle's time and converts it to D, N, V, psi and their sigmas (``estimate``), then runs the
-avoidance planner; at the end of each sonar sweep (8.1 s) it also runs the tracker on the sweep's
-detections. Contacts are placed around the own vehicle's track with random courses, so that some
-threaten and avoidance plans, re-plans and follows boundaries as in service. Reported per contact
-count: p50 and p99 of the per-cycle time (estimates plus avoidance), of the tracker's per-sweep time,
-and of the cycles that include a sweep. Writes ``DIR/cycle.json``.
+the cycle's time and converts it to D, N, V, psi and their sigmas (``estimate``), chooses where the
+sonar's sector looks (``watch_centre``), then runs the avoidance planner; at the end of each sonar
+sweep (8.1 s) it also runs the tracker on the sweep's detections, with the sweep's coverage.
+Contacts are placed around the own vehicle's track with random courses, so that some threaten and
+avoidance plans, re-plans and follows boundaries as in service. Reported per contact count: p50 and
+p99 of the per-cycle time (estimates plus avoidance), of the tracker's per-sweep time, and of the
+cycles that include a sweep. Writes ``DIR/cycle.json``.
 """
 
 from __future__ import annotations
@@ -22,6 +23,8 @@ import numpy as np
 from autopilot.avoidance.constrain import AvoidanceParams, Threat
 from autopilot.avoidance.geometry import Encounter
 from autopilot.avoidance.manoeuvre import Avoidance, OwnMotion
+from autopilot.sonar_steering import watch_centre
+from estimation.coverage import SectorCoverage
 from estimation.tracker import Detection, Tracker, TrackerParams, estimate
 
 RATE_HZ = 50.0
@@ -73,7 +76,8 @@ def measure(n: int, seconds: float, seed: int) -> dict[str, Any]:
                     )
                 )
             s0 = time.perf_counter()
-            tracker.step(t, dets)
+            # As the autopilot runs it: with the sweep's coverage (the gate's P_in and the misses).
+            tracker.step(t, dets, SectorCoverage(me[0], me[1], 0.0, 0.0, math.radians(60.0), 120.0))
             sweep_ms.append((time.perf_counter() - s0) * 1e3)
         est = [estimate(tr, me, t, params.accel_noise_mps2) for tr in tracker.tracks if tr.confirmed]
         threats = [
@@ -84,6 +88,7 @@ def measure(n: int, seconds: float, seed: int) -> dict[str, Any]:
             )
             for e in est
         ]
+        watch_centre(0.0, est, math.radians(60.0), 120.0)  # the sonar's steering, every cycle in the app
         avoid.step(t, OwnMotion(me[0], me[1], 0.0, 1.0, 0.0), 0.0, 1.0, (me[0] + 300.0, 0.0), me[1], threats)
         ms = (time.perf_counter() - c0) * 1e3
         (with_sweep_ms if swept else cycle_ms).append(ms)
