@@ -1,0 +1,11 @@
+"""``ukwial bench cycle`` on a short run: it tracks what it places and reports every figure it names."""
+
+from ukwial.bench_cycle import measure
+
+
+def test_cycle_bench_tracks_its_contacts_and_reports_percentiles():
+    r = measure(3, 60.0, 3)
+    assert r["confirmed_at_end"] == 3
+    for key in ("cycle_ms", "sweep_tracker_ms", "cycle_with_sweep_ms"):
+        assert 0 < r[key]["p50"] <= r[key]["p99"] <= r[key]["max"], key
+    assert r["cycles"] > 0
