@@ -108,8 +108,10 @@ class SonarSection:
     # turned away from its track to avoid one contact still sees others coming along it. "watch": the
     # bow kept inside the sector, which turns towards the confirmed contacts that close (a contact
     # that made the vehicle turn stays in view instead of coasting unseen while the return heads
-    # back to it). Campaign seeds 0-399: runs below 0.9 D_b bow 18, watch 14 (README, issue notes).
-    steer: str = "watch"
+    # back to it). Campaign seeds 0-399: runs below 0.9 D_b bow 18, watch 14; but with "watch" the
+    # tracked P3 (passing ahead of a contact as fast as we are) ran ahead of it for 300 s and met it
+    # at 0.5-6.4 m in 3 of 10 runs (bench avoidance), so "bow" stays the default (issue notes).
+    steer: str = "bow"
 
     def validate(self) -> None:
         parse_host_port(self.address, "sonar.address")

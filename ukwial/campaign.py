@@ -157,7 +157,7 @@ def one(job: tuple[int, float, str]) -> dict[str, Any]:
 
 
 def run_campaign(
-    out: Path, runs: int = 1000, seed0: int = 0, workers: int = 2, steer: str = "watch"
+    out: Path, runs: int = 1000, seed0: int = 0, workers: int = 2, steer: str = "bow"
 ) -> dict[str, Any]:
     """``steer`` is the sonar sector's steering ([sonar] steer): ``watch``, ``bow`` or ``track``."""
     from tqdm import tqdm

@@ -182,7 +182,7 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--seed", type=int, default=0, help="first seed")
     c.add_argument("--workers", type=int, default=2)
     c.add_argument(
-        "--steer", choices=("bow", "track", "watch"), default="watch", help="the sonar sector's steering"
+        "--steer", choices=("bow", "track", "watch"), default="bow", help="the sonar sector's steering"
     )
     c.add_argument("--out", required=True)
     c.set_defaults(func=_cmd_campaign)

@@ -51,7 +51,7 @@ class SyntheticSonar:
     heading_sigma_rad: float = math.radians(0.2)
     p_detect: float = 0.9
     clutter_per_scan: float = 1.0
-    steer: str = "watch"  # or "bow" or "track", as the autopilot steers the Ping360's sector ([sonar] steer)
+    steer: str = "bow"  # or "watch" or "track", as the autopilot steers the Ping360's sector ([sonar] steer)
 
     def centre_rad(self, wanted_rad: float) -> float:
         """The sector's centre off the bow, kept short of the stern as the driver keeps it."""
