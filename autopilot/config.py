@@ -9,6 +9,7 @@ from pathlib import Path
 from autopilot.avoidance.constrain import AvoidanceParams
 from autopilot.control import ControlParams
 from autopilot.guidance import GuidanceParams
+from autopilot.sonar_steering import STEERING
 from autopilot.vehicle import CoreParams, FailsafeParams
 from drivers.config import CanSpec, from_mapping, load_toml, parse_host_port
 from drivers.ping360 import SonarProfile
@@ -115,7 +116,7 @@ class SonarSection:
 
     def validate(self) -> None:
         parse_host_port(self.address, "sonar.address")
-        if self.steer not in ("track", "bow", "watch"):
+        if self.steer not in STEERING:
             raise ValueError("sonar.steer must be bow, track or watch")
         if self.profile not in ("long-range", "ping360"):
             raise ValueError("sonar.profile must be long-range or ping360")

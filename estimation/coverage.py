@@ -18,10 +18,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
-
-def _phi(z: float) -> float:
-    return 0.5 * (1.0 + math.erf(z / math.sqrt(2.0)))
+from scipy.special import ndtr
 
 
 @dataclass(frozen=True)
@@ -45,16 +42,21 @@ class SectorCoverage:
         return r <= self.range_m and abs(b) <= self.half_sector_rad - self.margin_rad
 
     def probability(self, x: np.ndarray, cov: np.ndarray) -> float:
-        r, b, dn, de = self._polar(x)
-        H = np.array([[dn / r, de / r], [-de / (r * r), dn / (r * r)]])
-        S = H @ cov[:2, :2] @ H.T
-        sr, sb = math.sqrt(max(S[0, 0], 1e-12)), math.sqrt(max(S[1, 1], 1e-12))
+        return float(self.probabilities(np.asarray(x)[None, :2], np.asarray(cov)[None, :2, :2])[0])
+
+    def probabilities(self, pos: np.ndarray, cov: np.ndarray) -> np.ndarray:
+        """``probability`` for many tracks at once: positions (T, 2), position covariances (T, 2, 2)."""
+        dn, de = pos[:, 0] - self.north_m, pos[:, 1] - self.east_m
+        r2 = np.maximum(dn * dn + de * de, 1e-9)
+        r = np.sqrt(r2)
+        b = np.remainder(np.arctan2(de, dn) - self.heading_rad - self.centre_rad + np.pi, 2 * np.pi) - np.pi
+        H = np.stack([np.stack([dn / r, de / r], -1), np.stack([-de / r2, dn / r2], -1)], -2)  # (T, 2, 2)
+        S = H @ cov @ np.swapaxes(H, -1, -2)
+        sr, sb = np.sqrt(np.maximum(S[:, 0, 0], 1e-12)), np.sqrt(np.maximum(S[:, 1, 1], 1e-12))
+        half = self.half_sector_rad
         # A spread of a radian or more in bearing is no longer Gaussian on the circle; the sector is
         # then a fair draw of it.
-        if sb > 1.0:
-            p_bearing = min(1.0, self.half_sector_rad / math.pi)
-        else:
-            half = self.half_sector_rad
-            p_bearing = _phi((half - b) / sb) - _phi((-half - b) / sb)
-        p_range = _phi((self.range_m - r) / sr)
-        return max(0.0, min(1.0, p_bearing * p_range))
+        p_bearing = np.where(
+            sb > 1.0, min(1.0, half / math.pi), ndtr((half - b) / sb) - ndtr((-half - b) / sb)
+        )
+        return np.clip(p_bearing * ndtr((self.range_m - r) / sr), 0.0, 1.0)

@@ -272,23 +272,29 @@ class Tracker:
         P = np.array([t.cov for t in self.tracks])  # (T, 4, 4)
         born = np.array([t.stamp_s for t in self.tracks])
         one_hit = np.array([sum(t.hits) == 1 for t in self.tracks])
+        cross = (P[:, :2, 2:] + P[:, 2:, :2])[:, None]
+
+        def position_block(dt: np.ndarray) -> np.ndarray:
+            """Each track's position covariance predicted dt ahead: dt (T, K) -> (T, K, 2, 2)."""
+            return (
+                P[:, None, :2, :2]
+                + dt[..., None, None] * cross
+                + (dt * dt)[..., None, None] * P[:, None, 2:, 2:]
+                + (q2 * dt**3 / 3)[..., None, None] * np.eye(2)
+            )
+
         outside = np.zeros(len(self.tracks))
         if coverage is not None:
-            for i, t in enumerate(self.tracks):
-                F, Q = transition(max(end - t.stamp_s, 0.0), self.params.accel_noise_mps2)
-                p_in = coverage.probability(F @ t.x, F @ t.cov @ F.T + Q)
-                outside[i] = -2.0 * math.log(max(p_in, 1e-12))
+            ahead = np.maximum(end - born, 0.0)
+            p_in = coverage.probabilities(
+                X[:, :2] + X[:, 2:] * ahead[:, None], position_block(ahead[:, None])[:, 0]
+            )
+            outside = -2.0 * np.log(np.maximum(p_in, 1e-12))
         # Each detection of a sweep has its own ping time: predict each track's position block to it.
         dt = np.maximum(stamps[None, :] - born[:, None], 0.0)  # (T, M)
         pn = X[:, 0:1] + X[:, 2:3] * dt
         pe = X[:, 1:2] + X[:, 3:4] * dt
-        cross = (P[:, :2, 2:] + P[:, 2:, :2])[:, None]
-        Ppp = (
-            P[:, None, :2, :2]
-            + dt[..., None, None] * cross
-            + (dt * dt)[..., None, None] * P[:, None, 2:, 2:]
-            + (q2 * dt**3 / 3)[..., None, None] * np.eye(2)
-        )  # (T, M, 2, 2)
+        Ppp = position_block(dt)  # (T, M, 2, 2)
         dn, de = pn - own[None, :, 0], pe - own[None, :, 1]
         r2 = np.maximum(dn * dn + de * de, 1e-9)
         r = np.sqrt(r2)
@@ -321,10 +327,7 @@ class Tracker:
         # track's two-point velocity is off by a sigma or two, and the contact's history restarts.
         pairs: dict[int, int] = {}
         taken: set[int] = set()
-        for rows_sel in (
-            [i for i, t in enumerate(self.tracks) if sum(t.hits) > 1],
-            [i for i, t in enumerate(self.tracks) if sum(t.hits) <= 1],
-        ):
+        for rows_sel in (np.flatnonzero(~one_hit).tolist(), np.flatnonzero(one_hit).tolist()):
             cols_sel = [j for j in range(len(detections)) if j not in taken]
             if not rows_sel or not cols_sel:
                 continue
