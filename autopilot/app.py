@@ -14,7 +14,7 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +34,7 @@ from drivers.canbus import PRIORITY_HIGH, DroneCANPort, data_type_id
 from drivers.dvl import DvlClient, DvlVelocity
 from drivers.ping360 import DetectorParams, Echo, Ping360Client, Pose, cfar, cluster
 from drivers.thrusters import ESC_COUNT, EscStatusSample, esc_status_from_dronecan, raw_command
+from drivers.tlog import JsonLinesWriter
 from estimation.coverage import SectorCoverage
 from estimation.navigation import Navigator, OwnShip
 from estimation.tracker import ContactEstimate, Detection, Tracker, estimate
@@ -63,6 +64,7 @@ class AutopilotApp:
     # A track given on the command line (--track-from) replaces a stored mission; one in the config
     # file is only the default for a vehicle with no mission yet.
     track_forced: bool = False
+    contact_log: JsonLinesWriter | None = None
     core: VehicleCore = field(init=False)
     navigator: Navigator = field(init=False)
     missions: MissionServer = field(init=False)
@@ -253,6 +255,19 @@ class AutopilotApp:
         )
         me = np.array([own.north_m, own.east_m, own.v_north_mps, own.v_east_mps])
         self.contacts = [estimate(t, me) for t in confirmed]
+        if self.contact_log is not None:
+            ok = self.contact_log.write(
+                {
+                    "t_s": own.stamp_s,
+                    "own": {"north_m": own.north_m, "east_m": own.east_m, "heading_rad": own.heading_rad},
+                    "sector_centre_rad": centre,
+                    "detections": len(dets),
+                    "contacts": [asdict(e) for e in self.contacts],
+                }
+            )
+            if not ok:
+                self._reject("contact_log_not_finite")
+            self.contact_log.flush()
         for e in self.contacts:
             if e.track_id not in self._announced:
                 self._announced.add(e.track_id)
@@ -471,6 +486,8 @@ class AutopilotApp:
         self.can_port.close()
         if self.sonar is not None:
             self.sonar.close()
+        if self.contact_log is not None:
+            self.contact_log.close()
         self.router.close()
 
 

@@ -113,6 +113,10 @@ class SonarSection:
     # tracked P3 (passing ahead of a contact as fast as we are) ran ahead of it for 300 s and met it
     # at 0.5-6.4 m in 3 of 10 runs (bench avoidance), so "bow" stays the default (issue notes).
     steer: str = "bow"
+    # Every sweep's confirmed contacts, with their sigmas, in STATE_DIR/logs/contacts.jsonl (rotated
+    # like the .tlog): what the ground station's AIS_VESSEL cannot carry, for post-dive analysis.
+    contact_log: bool = True
+    contact_log_max_mb: float = 64.0
 
     def validate(self) -> None:
         parse_host_port(self.address, "sonar.address")
@@ -125,6 +129,8 @@ class SonarSection:
             or self.heading_sigma_deg < 0
         ):
             raise ValueError("sonar sigmas and the alert distance must be positive")
+        if self.contact_log_max_mb <= 0:
+            raise ValueError("sonar.contact_log_max_mb must be positive")
         if (
             not 0 <= self.range_m <= 300
             or not 0 <= self.half_sector_deg <= 180

@@ -1,18 +1,22 @@
-"""Telemetry logs (.tlog): each MAVLink packet prefixed by its time as a big-endian uint64 of
+"""The vehicle's logs, rotated by size (``name.tlog`` -> ``name.1.tlog`` -> ... up to ``keep`` files).
+
+Telemetry logs (.tlog): each MAVLink packet prefixed by its time as a big-endian uint64 of
 microseconds since the Unix epoch, the format ground stations and pymavlink's ``mavlogdump.py`` read.
-Rotated by size: ``name.tlog`` -> ``name.1.tlog`` -> ... up to ``keep`` files."""
+JSON-lines logs: one JSON object per line (the contact log: every sweep's confirmed contacts with their
+sigmas, which MAVLink's AIS_VESSEL has no field for)."""
 
 from __future__ import annotations
 
+import json
 import struct
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 
 @dataclass
-class TlogWriter:
+class RotatingLog:
     path: Path
     max_bytes: int = 64 * 1024 * 1024
     keep: int = 5
@@ -40,14 +44,14 @@ class TlogWriter:
                 src.replace(self._rotated(i))
         self._open()
 
-    def write(self, packet: bytes, stamp_s: float | None = None) -> None:
+    def _append(self, data: bytes) -> None:
         if self._file is None:
             return
-        if self.written + len(packet) + 8 > self.max_bytes and self.written > 0:
+        if self.written + len(data) > self.max_bytes and self.written > 0:
             self._rotate()
-        t_us = int((time.time() if stamp_s is None else stamp_s) * 1e6)
-        self._file.write(struct.pack(">Q", t_us) + packet)
-        self.written += len(packet) + 8
+        assert self._file is not None
+        self._file.write(data)
+        self.written += len(data)
 
     def flush(self) -> None:
         if self._file is not None:
@@ -57,3 +61,23 @@ class TlogWriter:
         if self._file is not None:
             self._file.close()
             self._file = None
+
+
+class TlogWriter(RotatingLog):
+    def write(self, packet: bytes, stamp_s: float | None = None) -> None:
+        t_us = int((time.time() if stamp_s is None else stamp_s) * 1e6)
+        self._append(struct.pack(">Q", t_us) + packet)
+
+
+@dataclass
+class JsonLinesWriter(RotatingLog):
+    dropped: int = 0  # records that are not strict JSON (a NaN upstream): counted, never written
+
+    def write(self, record: dict[str, Any]) -> bool:
+        try:
+            line = json.dumps(record, allow_nan=False, separators=(",", ":"))
+        except (TypeError, ValueError):
+            self.dropped += 1
+            return False
+        self._append((line + "\n").encode())
+        return True

@@ -16,7 +16,7 @@ from drivers.config import CanSpec, parse_host_port
 from drivers.dvl import DvlClient
 from drivers.mavlink_port import open_endpoint
 from drivers.ping360 import Ping360Client
-from drivers.tlog import TlogWriter
+from drivers.tlog import JsonLinesWriter, TlogWriter
 from sitl.devices import DvlServer
 from sitl.model import VehicleModel
 from sitl.scenario import Scenario
@@ -76,8 +76,22 @@ def build_autopilot(
     if config.sonar.enabled:
         s_host, s_port = parse_host_port(config.sonar.address, "sonar.address")
         sonar = Ping360Client(s_host, s_port, config.sonar.scan_profile())
+    contact_log = (
+        JsonLinesWriter(
+            state / "logs" / "contacts.jsonl", int(config.sonar.contact_log_max_mb * 1e6), m.tlog_keep
+        )
+        if sonar is not None and config.sonar.contact_log
+        else None
+    )
     return AutopilotApp(
-        config, port_can, DvlClient(host, port), router, state, sonar=sonar, track_forced=track_forced
+        config,
+        port_can,
+        DvlClient(host, port),
+        router,
+        state,
+        sonar=sonar,
+        track_forced=track_forced,
+        contact_log=contact_log,
     )
 
 

@@ -111,6 +111,14 @@ class Stack:
                     out.append(json.loads(line))
         return out
 
+    def contact_log(self) -> list[dict[str, Any]]:
+        """The autopilot's contact log: a record per sweep with its confirmed contacts and their sigmas."""
+        path = self.workdir / "state" / "logs" / "contacts.jsonl"
+        if not path.exists():
+            return []
+        with open(path) as f:
+            return [json.loads(line) for line in f if line.endswith("\n")]
+
     def sim_time(self) -> float:
         """Simulated time of the last complete truth line (reads only the file's tail)."""
         if not self.truth_path.exists():

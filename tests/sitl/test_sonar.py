@@ -1,7 +1,8 @@
 """P1 and P2 over vcan0 and the UDP sonar, with the tracker and avoidance in the loop.
 
-The contact on the paper's collision course is confirmed within five scans, its course and speed reach
-the ground station (AIS_VESSEL, COLLISION) close to the truth, the vehicle passes astern at no less
+The contact on the paper's collision course is confirmed within five scans, its course and speed
+converge inside 3 sigma of the truth (the sigmas from the autopilot's contact log) and reach the ground
+station (AIS_VESSEL, COLLISION), the vehicle passes astern at no less
 than D_b, announces the manoeuvre, streams its setpoints as POSITION_TARGET_LOCAL_NED and is back on
 the preset track at its end. The track is shortened to 200 m (the encounter is over by 160 s) to keep
 the suite short; the geometry is the reference one."""
@@ -64,15 +65,36 @@ def test_encounter_over_vcan0(stack_factory, tmp_path, d_b):
     entered = next(s["t_s"] for s in truth if _in_sector(s))
     print(f"D_b {d_b}: contact in the sector at {entered:.1f} s, first AIS_VESSEL at about {t_first:.1f} s")
     assert t_first - entered <= 5 * SCAN_S + 2.0
-    ais = [m for m in gcs.seen if m.get_type() == "AIS_VESSEL"]
-    cog = [math.remainder(math.radians(m.COG / 100 - 270.0), 2 * math.pi) for m in ais]
-    speed = [m.velocity / 100 for m in ais]
+    # The track the contact was first confirmed as, at its most converged (least course sigma: later
+    # it coasts out of the sector and widens): the estimate is inside 3 sigma of the truth, with the
+    # sigmas of the autopilot's contact log (AIS_VESSEL has no field for them), and those sigmas have
+    # shrunk from the prior's (1 m/s per axis) to a converged track's. The ground station got the
+    # track's estimates: its last AIS_VESSEL is the track's last logged estimate. Later tracks (the
+    # contact picked up again after the pass) are young and wide, and not what this checks.
+    track_id = first.MMSI - 970_000_000
+    history = [c for rec in stack.contact_log() for c in rec["contacts"] if c["track_id"] == track_id]
+    assert len(history) >= 5, f"track {track_id} confirmed for {len(history)} sweeps"
+    best = min(history, key=lambda c: c["sigma"]["course_rad"])
+    true = min(truth, key=lambda s: abs(s["t_s"] - best["stamp_s"]))["contacts"][0]
+    d_course = math.remainder(best["course_rad"] - true["course_rad"], 2 * math.pi)
+    d_speed = best["speed_mps"] - true["speed_mps"]
+    sig = best["sigma"]
     print(
-        f"AIS_VESSEL: last COG {ais[-1].COG / 100:.1f} deg, {speed[-1]:.2f} m/s ({first.name}), "
-        f"{len(ais)} messages"
+        f"track {track_id}, {len(history)} sweeps, at {best['stamp_s']:.1f} s: course error "
+        f"{math.degrees(d_course):+.2f} deg (sigma {math.degrees(sig['course_rad']):.2f}), speed error "
+        f"{d_speed:+.3f} m/s (sigma {sig['speed_mps']:.3f})"
     )
-    # 3 sigma of the tracker's own covariance after convergence (3.6 deg, 0.06 m/s, in-process test).
-    assert abs(cog[-1]) < math.radians(11.0) and abs(speed[-1] - 1.0) < 0.2
+    assert abs(d_course) <= 3 * sig["course_rad"] and abs(d_speed) <= 3 * sig["speed_mps"]
+    # Converged: the prior's speed sigma is 1 m/s per axis (course unknown); over vcan0 the best were
+    # 3.4-4.4 deg and 0.05-0.07 m/s (the contact is seen on the sector's edge while the vehicle turns).
+    assert sig["course_rad"] < math.radians(8.0) and sig["speed_mps"] < 0.15
+    last = history[-1]
+    ais = [m for m in gcs.seen if m.get_type() == "AIS_VESSEL" and m.MMSI == first.MMSI]
+    print(
+        f"AIS_VESSEL: last COG {ais[-1].COG / 100:.2f} deg, {ais[-1].velocity / 100:.2f} m/s ({first.name})"
+    )
+    assert abs(math.remainder(ais[-1].COG / 100 - math.degrees(last["course_rad"]), 360.0)) <= 0.01
+    assert abs(ais[-1].velocity / 100 - last["speed_mps"]) <= 0.005
     coll = [m for m in gcs.seen if m.get_type() == "COLLISION"]
     assert coll and coll[0].threat_level == mavlink.MAV_COLLISION_THREAT_LEVEL_HIGH
     texts = [m.text for m in gcs.seen if m.get_type() == "STATUSTEXT"]
