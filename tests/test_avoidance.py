@@ -3,34 +3,49 @@
 import json
 import math
 
+import numpy as np
 import pytest
 
-from autopilot.avoidance.constrain import AvoidanceParams, Threat, constrain
+from autopilot.avoidance.constrain import AvoidanceParams, Threat
 from autopilot.avoidance.geometry import Encounter, cpa
+from autopilot.avoidance.manoeuvre import admissible
 from ukwial.demo import run_demo
+
+HORIZON_S = AvoidanceParams().horizon_s
+
+
+def _nearest(ok, side: int) -> int:
+    """The admissible course nearest the centre (the desired one) on one side."""
+    centre = len(ok) // 2
+    return next(centre + side * k for k in range(1, centre) if ok[centre + side * k])
 
 
 def test_static_object_dead_ahead_needs_the_tangent_course():
     e = Encounter(150.0, 0.0, 0.0, 0.0)
-    c = constrain(0.0, 1.0, [Threat(e, 25.0, 1)], AvoidanceParams(course_step_deg=0.01))
-    assert c.active and c.threats == (1,)
-    assert abs(c.course_rad) == pytest.approx(math.asin(25.0 / 150.0), abs=math.radians(0.02))
-    assert cpa(e, 1.0, c.course_rad)[0] >= 25.0 - 1e-6
+    step = math.radians(0.01)
+    courses = np.arange(-math.pi, math.pi, step)
+    ok, _, forbidding = admissible(courses, 1.0, [Threat(e, 25.0, 1)], HORIZON_S)
+    assert forbidding == [1]
+    for side in (1, -1):
+        c = float(courses[_nearest(ok, side)])
+        assert abs(c) == pytest.approx(math.asin(25.0 / 150.0), abs=2 * step)
+        assert cpa(e, 1.0, c)[0] >= 25.0 - 1e-6
 
 
 def test_p1_passes_astern_by_turning_to_starboard():
     e = Encounter(200.0, math.radians(45.0), 1.0, math.radians(270.0))
-    c = constrain(0.0, 1.0, [Threat(e, 25.0, 1)], AvoidanceParams(passing="astern"))
-    assert c.active and c.course_rad > 0  # starboard
-    assert cpa(e, 1.0, c.course_rad)[0] >= 25.0 - 1e-6
-    ahead = constrain(0.0, 1.0, [Threat(e, 25.0, 1)], AvoidanceParams(passing="ahead"))
-    assert ahead.course_rad < 0  # to port, crossing ahead of the contact's bow
+    courses = np.arange(-math.pi, math.pi, math.radians(0.25))
+    ok, astern, _ = admissible(courses, 1.0, [Threat(e, 25.0, 1)], HORIZON_S)
+    starboard, port = _nearest(ok, 1), _nearest(ok, -1)
+    assert astern[starboard] and not astern[port]  # to port crosses ahead of the contact's bow
+    assert cpa(e, 1.0, float(courses[starboard]))[0] >= 25.0 - 1e-6
 
 
 def test_no_threat_leaves_the_course_alone():
     e = Encounter(200.0, math.radians(90.0), 0.5, math.radians(90.0))  # abeam, opening
-    c = constrain(0.3, 1.0, [Threat(e, 25.0, 1)], AvoidanceParams())
-    assert not c.active and c.course_rad == 0.3
+    courses = 0.3 + np.arange(-math.pi, math.pi, 0.01)
+    ok, _, forbidding = admissible(courses, 1.0, [Threat(e, 25.0, 1)], HORIZON_S)
+    assert ok[len(courses) // 2] and forbidding == []  # only chasing it to the east comes inside D_b
 
 
 def test_surrounded_means_no_admissible_course():
@@ -38,7 +53,8 @@ def test_surrounded_means_no_admissible_course():
         Threat(Encounter(30.0, math.radians(a), 1.5, math.radians(a + 180)), 25.0, i)
         for i, a in enumerate(range(0, 360, 20))
     ]
-    assert constrain(0.0, 1.0, threats, AvoidanceParams()).no_admissible_course
+    ok, _, _ = admissible(np.arange(-math.pi, math.pi, 0.01), 1.0, threats, HORIZON_S)
+    assert not ok.any()
 
 
 def test_demo_p1_end_to_end_cpa_at_least_d_b_back_on_the_track_and_figures(tmp_path):
