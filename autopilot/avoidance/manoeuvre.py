@@ -96,19 +96,33 @@ def cpa_grids(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """CPA, TCPA and 'passes astern' of every contact (rows) for every own course (columns) at one
     speed: eq. (2)'s straight runs, vectorised over contacts and courses at once."""
+    # Component arrays rather than (T, C, 2) stacks: the rollouts call this hundreds of times per
+    # plan on small grids, where numpy's per-call overhead is the cost.
     enc = [t.encounter for t in threats]
-    p = np.array(
-        [(e.distance_m * math.cos(e.bearing_rad), e.distance_m * math.sin(e.bearing_rad)) for e in enc]
+    pn, pe, vn, ve = (
+        np.array(c)[:, None]
+        for c in zip(
+            *(
+                (
+                    e.distance_m * math.cos(e.bearing_rad),
+                    e.distance_m * math.sin(e.bearing_rad),
+                    e.speed_mps * math.cos(e.course_rad),
+                    e.speed_mps * math.sin(e.course_rad),
+                )
+                for e in enc
+            ),
+            strict=True,
+        )
     )
-    vj = np.array([(e.speed_mps * math.cos(e.course_rad), e.speed_mps * math.sin(e.course_rad)) for e in enc])
-    own = speed_mps * np.stack([np.cos(courses), np.sin(courses)], 1)
-    w = vj[:, None, :] - own[None, :, :]  # contact relative to us
-    w2 = np.maximum(np.einsum("tck,tck->tc", w, w), 1e-12)
-    tcpa = -np.einsum("tck,tk->tc", w, p) / w2
-    rel = p[:, None, :] + w * np.maximum(tcpa, 0.0)[:, :, None]  # contact minus own at CPA
-    cpa = np.hypot(rel[..., 0], rel[..., 1])
+    wn = vn - speed_mps * np.cos(courses)  # contact relative to us
+    we = ve - speed_mps * np.sin(courses)
+    w2 = np.maximum(wn * wn + we * we, 1e-12)
+    tcpa = -(wn * pn + we * pe) / w2
+    ahead = np.maximum(tcpa, 0.0)
+    rn, re_ = pn + wn * ahead, pe + we * ahead  # contact minus own at CPA
+    cpa = np.hypot(rn, re_)
     # We pass astern when, at CPA, we are behind the contact: (own - contact) . v_j < 0.
-    astern = np.einsum("tck,tk->tc", rel, vj) > 0.0
+    astern = rn * vn + re_ * ve > 0.0
     return cpa, tcpa, astern
 
 
@@ -222,6 +236,10 @@ def rollout(
         if dist < max(2.0, cruise_mps * dt_s):
             return t + dist / cruise_mps - straight, cpa, math.degrees(turned)
         goal_course = math.atan2(de, dn)
+        if held is None and speed == cruise_mps and abs(wrap(goal_course - psi)) < 1e-9:
+            rest = _straight_rest(start, n, e, t, psi, goal, cruise_mps, dt_s, max_s, cpa)
+            if rest is not None:
+                return rest - straight, cpa, math.degrees(turned)
         now = []
         for th, cn, ce, vn, ve in start:
             rn, re_ = cn + vn * t - n, ce + ve * t - e
@@ -233,11 +251,11 @@ def rollout(
         ok_cruise, _, _ = admissible(courses, cruise_mps, now, params.horizon_s)
         if held is not None and ok_cruise[len(courses) // 2]:
             held, speed = None, cruise_mps  # clear: straight to the goal at cruise
-        elif speed < cruise_mps and ok_cruise.any() and all(_opening(th, psi, speed) for th in now):
+        elif speed < cruise_mps and ok_cruise.any() and all(_range_rate(th, psi, speed) > 0 for th in now):
             speed = cruise_mps  # slowed for contacts that now draw away: on again, around them
         target = goal_course
         if held is not None or not ok_cruise[len(courses) // 2]:
-            ok, _, _ = admissible(courses, speed, now, params.horizon_s)
+            ok = ok_cruise if speed == cruise_mps else admissible(courses, speed, now, params.horizon_s)[0]
             if held is None:
                 held = goal_course
             h = _index(courses, held, step)
@@ -255,6 +273,47 @@ def rollout(
         e += speed * math.sin(psi) * dt_s
         t += dt_s
     return math.inf, cpa, math.degrees(turned)
+
+
+def _straight_rest(
+    start: list[tuple[Threat, float, float, float, float]],
+    n: float,
+    e: float,
+    t: float,
+    psi: float,
+    goal: tuple[float, float],
+    cruise_mps: float,
+    dt_s: float,
+    max_s: float,
+    cpa: dict[int, float],
+) -> float | None:
+    """The rest of a rollout that is on the goal's course at cruise with nothing ahead: the steps it
+    would take, done at once. Valid only when that course stays admissible to the goal, which holds
+    when every contact's CPA on it is at its D_b or already behind (on a straight run the relative
+    motion is a fixed line, so neither changes). Updates ``cpa``; returns the arrival time, or None
+    when stepping must go on."""
+    vn, ve = cruise_mps * math.cos(psi), cruise_mps * math.sin(psi)
+    for th, cn, ce, wn, we in start:
+        pn, pe = cn + wn * t - n, ce + we * t - e  # contact relative to us
+        rn, re_ = wn - vn, we - ve
+        w2 = rn * rn + re_ * re_
+        tcpa = -(pn * rn + pe * re_) / w2 if w2 > 1e-12 else 0.0
+        if tcpa > 0 and math.hypot(pn + rn * tcpa, pe + re_ * tcpa) < th.d_b_m:
+            return None
+    reach = math.hypot(goal[0] - n, goal[1] - e)
+    k = np.arange(int(reach / (cruise_mps * dt_s)) + 3)
+    on = n + vn * dt_s * k
+    oe = e + ve * dt_s * k
+    dist = np.hypot(goal[0] - on, goal[1] - oe)
+    arrive = int(np.argmax(dist < max(2.0, cruise_mps * dt_s)))
+    if t + arrive * dt_s >= max_s:
+        return None
+    tk = t + dt_s * k[:arrive]
+    for th, cn, ce, wn, we in start:
+        d = np.hypot(cn + wn * tk - on[:arrive], ce + we * tk - oe[:arrive])
+        if len(d):
+            cpa[th.track_id] = min(cpa[th.track_id], float(max(d.min(), 1e-6)))
+    return float(t + arrive * dt_s + dist[arrive] / cruise_mps)
 
 
 @dataclass
@@ -424,7 +483,7 @@ class Avoidance:
         elif (
             speed < speed_mps
             and ok_cruise.any()
-            and all(_opening(t, own.heading_rad, speed) for t in threats)
+            and all(_range_rate(t, own.heading_rad, speed) > 0 for t in threats)
         ):
             # Slowed or stopped for contacts that now draw away (one slower than us on our track, say):
             # on again at cruise, around them, rather than waiting behind them for ever.
@@ -437,7 +496,9 @@ class Avoidance:
         self._escaping = False
         course = float(courses[i])
         self._held = course
-        opening = all(_range_rate(t, own) > 0 for t in threats if t.track_id in self._threats)
+        opening = all(
+            _range_rate(t, own.heading_rad, own.speed_mps) > 0 for t in threats if t.track_id in self._threats
+        )
         if self.phase == Phase.TURN and abs(wrap(own.heading_rad - course)) < math.radians(3.0):
             self._set_phase(Phase.CLOSING, f"parallel closing on course {math.degrees(course) % 360:.0f}")
         # Passed: the range of every contact that started the manoeuvre opens, or the way back to the
@@ -518,7 +579,7 @@ class Avoidance:
         if self.phase == Phase.CLOSING:
             if self._hold_heading is None and now_s - self._tp > 2.0:
                 self._hold_heading = own.heading_rad  # u = 0 has let the turn run out: keep that course
-            if t is None or _range_rate(t, own) > 0:
+            if t is None or _range_rate(t, own.heading_rad, own.speed_mps) > 0:
                 self._t_return_end = now_s + 2 * (self._tp - self._t0)
                 self._return_cross_sign = math.copysign(1, cross_track_m)
                 back = 2 * (self._tp - self._t0)
@@ -548,7 +609,9 @@ class Avoidance:
             self._held = wrap(desired_rad + math.radians(30.0))
             self._set_phase(Phase.CLOSING, "30 deg to starboard")
         by_id = {t.track_id: t for t in threats}
-        opening = all(_range_rate(by_id[i], own) > 0 for i in self._threats if i in by_id)
+        opening = all(
+            _range_rate(by_id[i], own.heading_rad, own.speed_mps) > 0 for i in self._threats if i in by_id
+        )
         if not forbidding and opening:
             self._set_phase(Phase.TRACK, "clear: back to the track")
             return Command(speed_mps, desired_rad, None, Phase.TRACK)
@@ -564,19 +627,9 @@ def _first(ok: np.ndarray, centre: int, side: int) -> int | None:
     return None
 
 
-def _opening(t: Threat, heading_rad: float, speed_mps: float) -> bool:
-    """Whether the range to a contact grows with the own vehicle at this heading and speed."""
+def _range_rate(t: Threat, heading_rad: float, speed_mps: float) -> float:
+    """dD/dt of eq. (2) with the own vehicle on this heading at this speed (> 0: the range opens)."""
     e = t.encounter
-    return (
-        e.speed_mps * math.cos(e.bearing_rad - e.course_rad)
-        - speed_mps * math.cos(e.bearing_rad - heading_rad)
-        > 0.0
-    )
-
-
-def _range_rate(t: Threat, own: OwnMotion) -> float:
-    """dD/dt of eq. (2) with the own vehicle's heading as its course."""
-    e = t.encounter
-    return e.speed_mps * math.cos(e.bearing_rad - e.course_rad) - own.speed_mps * math.cos(
-        e.bearing_rad - own.heading_rad
+    return e.speed_mps * math.cos(e.bearing_rad - e.course_rad) - speed_mps * math.cos(
+        e.bearing_rad - heading_rad
     )
