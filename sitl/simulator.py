@@ -5,8 +5,11 @@ shell: CAN port, DVL server, truth log and the clock. Two clocks:
 
 - realtime: one tick per 1/tick_hz of wall time;
 - lockstep: after publishing the AHRS frame of a tick the runner waits (up to
-  ``lockstep_timeout_s``) for the autopilot's RawCommand, then advances. When no command comes it
-  free-runs until commands return, so the ESC timeouts play out in simulated time.
+  ``lockstep_timeout_s``) for the autopilot's RawCommand, then advances. The clock holds at zero
+  until the autopilot's first command (re-sending the AHRS frame, its cue), as a lockstep SITL waits
+  for its flight controller: a slow autopilot start must not let the contacts run on alone. Once
+  engaged, when no command comes it free-runs until commands return, so the ESC timeouts play out in
+  simulated time.
 """
 
 from __future__ import annotations
@@ -249,11 +252,28 @@ class SitlRunner:
         self.sim.advance()
         self.ticks += 1
 
+    def _wait_for_autopilot(self, should_stop: Callable[[], bool], resend_s: float = 0.05) -> bool:
+        """Tick 0 of the lockstep clock, its wait for a command held until the first one comes."""
+        self.publish()
+        while not self.absorb_commands(resend_s):
+            if should_stop():
+                return False
+            self._ports[self.sim.scenario.sensors.ahrs.node_id].broadcast(
+                ahrs_solution(self.sim.ahrs()), PRIORITY_HIGH
+            )
+        log.info("autopilot commands arriving: lockstep engaged at t=%.2f s", self.sim.t_s)
+        self._absent = False
+        self.sim.advance()
+        self.ticks += 1
+        return True
+
     def run(self, *, lockstep: bool, should_stop: Callable[[], bool] = lambda: False) -> dict[str, float]:
         """Run to the scenario's duration; returns wall time and the real-time factor."""
         start = time.monotonic()
         dt = self.sim.dt_s
         n_ticks = round(self.sim.scenario.sim.duration_s / dt)
+        if lockstep and self.ticks == 0 and not self._wait_for_autopilot(should_stop):
+            return {"sim_time_s": 0.0, "wall_time_s": time.monotonic() - start, "realtime_factor": 0.0}
         while self.ticks < n_ticks and not should_stop():
             self.tick(lockstep=lockstep)
             if not lockstep:
