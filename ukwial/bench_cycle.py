@@ -8,6 +8,10 @@ Contacts are placed around the own vehicle's track with random courses, so that 
 avoidance plans, re-plans and follows boundaries as in service. Reported per contact count: p50 and
 p99 of the per-cycle time (estimates plus avoidance), of the tracker's per-sweep time, and of the
 cycles that include a sweep. Writes ``DIR/cycle.json``.
+
+The cycle in which a manoeuvre is planned is rarer and dearer (candidate sides and speeds rolled out
+to the goal): ``plan_cycle_ms`` times it on its own, over encounters drawn as the campaign's kinds
+are, 1-5 contacts on collision courses as first confirmed (60-100 m).
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ import numpy as np
 
 from autopilot.avoidance.constrain import AvoidanceParams, Threat
 from autopilot.avoidance.geometry import Encounter
-from autopilot.avoidance.manoeuvre import Avoidance, OwnMotion
+from autopilot.avoidance.manoeuvre import Avoidance, OwnMotion, Phase
 from autopilot.sonar_steering import watch_centre
 from estimation.coverage import SectorCoverage
 from estimation.tracker import Detection, Tracker, TrackerParams, estimate
@@ -117,12 +121,43 @@ def measure(n: int, seconds: float, seed: int) -> dict[str, Any]:
     }
 
 
+def measure_plans(cases: int, seed: int) -> dict[str, Any]:
+    """The planning cycle: one ``Avoidance.step`` from track following with fresh threats."""
+    rng = np.random.default_rng(seed)
+    ms: list[float] = []
+    planned = 0
+    for _ in range(cases):
+        threats = []
+        for j in range(int(rng.integers(1, 6))):
+            # On a collision course: the contact aims at where we will be at its time to collision.
+            t_c = rng.uniform(60.0, 200.0)
+            v = rng.uniform(0.0, 1.5)
+            meet = np.array([t_c * 1.0, 0.0])
+            c = rng.uniform(0, 2 * math.pi)
+            start = meet - v * t_c * np.array([math.cos(c), math.sin(c)])
+            d = max(float(np.hypot(*start)), 30.0)
+            threats.append(Threat(Encounter(d, math.atan2(start[1], start[0]), v, c), 25.0, j + 1))
+        avoid = Avoidance(AvoidanceParams())
+        c0 = time.perf_counter()
+        out = avoid.step(0.0, OwnMotion(0.0, 0.0, 0.0, 1.0, 0.0), 0.0, 1.0, (300.0, 0.0), 0.0, threats)
+        ms.append((time.perf_counter() - c0) * 1e3)
+        planned += out.phase != Phase.TRACK
+    return {
+        "cases": cases,
+        "planned": planned,
+        "p50": round(float(np.percentile(ms, 50)), 1),
+        "p99": round(float(np.percentile(ms, 99)), 1),
+        "max": round(float(np.max(ms)), 1),
+    }
+
+
 def run_cycle_bench(out: Path, seconds: float = 120.0, seed: int = 3) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     result = {
         "rate_hz": RATE_HZ,
         "sweep_s": SWEEP_S,
         "by_contacts": {str(n): measure(n, seconds, seed) for n in (1, 10, 30)},
+        "plan_cycle_ms": measure_plans(100, seed),
     }
     (out / "cycle.json").write_text(json.dumps(result, indent=2) + "\n")
     print(f"{'contacts':>8} {'cycle p50':>10} {'p99':>8} {'sweep p50':>10} {'p99':>8} {'with sweep p99':>15}")
@@ -132,4 +167,9 @@ def run_cycle_bench(out: Path, seconds: float = 120.0, seed: int = 3) -> dict[st
             f"{r['sweep_tracker_ms']['p50']:>10.3f} {r['sweep_tracker_ms']['p99']:>8.3f} "
             f"{r['cycle_with_sweep_ms']['p99']:>15.3f}"
         )
+    pl = result["plan_cycle_ms"]
+    print(
+        f"planning cycle ({pl['planned']} plans of {pl['cases']}): "
+        f"p50 {pl['p50']} ms, p99 {pl['p99']}, max {pl['max']}"
+    )
     return result

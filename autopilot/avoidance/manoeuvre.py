@@ -207,9 +207,12 @@ def rollout(
     side: int,
     dt_s: float = 1.0,
     max_s: float = 900.0,
+    give_up_loss_s: float = math.inf,
 ) -> tuple[float, dict[int, float], float]:
     """Kinematic prediction of the constrained policy with a given side and manoeuvre speed: (time
-    loss against running straight to ``goal`` at cruise, CPA per contact, largest heading change)."""
+    loss against running straight to ``goal`` at cruise, CPA per contact, largest heading change).
+    Once even a straight run from where it has got to would lose more than ``give_up_loss_s`` (the
+    loss of a plan already found that keeps every D_b), it stops and returns an infinite loss."""
     step = math.radians(1.0)
     n, e, psi = own.north_m, own.east_m, own.heading_rad
     psi0 = psi
@@ -235,6 +238,8 @@ def rollout(
         dist = math.hypot(dn, de)
         if dist < max(2.0, cruise_mps * dt_s):
             return t + dist / cruise_mps - straight, cpa, math.degrees(turned)
+        if t + dist / cruise_mps - straight > give_up_loss_s:
+            return math.inf, cpa, math.degrees(turned)
         goal_course = math.atan2(de, dn)
         if held is None and speed == cruise_mps and abs(wrap(goal_course - psi)) < 1e-9:
             rest = _straight_rest(start, n, e, t, psi, goal, cruise_mps, dt_s, max_s, cpa)
@@ -421,8 +426,19 @@ class Avoidance:
             sided = sided_pass and p.passing != "fastest" and i != centre and moving
             if sided and bool(astern[i]) != (p.passing == "astern"):
                 continue
+            # A plan that keeps every D_b is only beaten on time loss: a candidate that cannot come
+            # in under it is not rolled out to the end (its score is then worse on the 'never ends' key).
+            bound = best[0][3] if best is not None and best[0][:3] == (0.0, False, 0.0) else math.inf
             loss, cpas, turned = rollout(
-                own, goal, threats, p, self.limits, speed_mps, s, side if i != centre else 1
+                own,
+                goal,
+                threats,
+                p,
+                self.limits,
+                speed_mps,
+                s,
+                side if i != centre else 1,
+                give_up_loss_s=bound,
             )
             # Safety first: the predicted shortfall below D_b itself; then whether the manoeuvre ever
             # ends (running alongside a contact as fast as we are keeps every inflated circle and
