@@ -213,6 +213,14 @@ class Track:
         return sum(recent) / len(recent) if recent else 0.0
 
 
+def innovation(track: Track, det: Detection) -> tuple[np.ndarray, np.ndarray]:
+    """The prior innovation y and its covariance S of ``det`` against ``track`` as it stands (predict
+    it to the detection's time first): one pair of what ``Tracker.associate`` computes for all."""
+    H = jacobian(track.x, det)
+    S = H @ track.cov @ H.T + noise(det)
+    return residual(np.array([det.range_m, det.bearing_rad]), measure(track.x, det)), S
+
+
 @dataclass
 class Tracker:
     params: TrackerParams = field(default_factory=TrackerParams)
@@ -239,11 +247,6 @@ class Tracker:
             track.ekf.predict()
         track.ekf.P = check_covariance(track.ekf.P)
         track.stamp_s = t_s
-
-    def _innovation(self, track: Track, det: Detection) -> tuple[np.ndarray, np.ndarray]:
-        H = jacobian(track.x, det)
-        S = H @ track.cov @ H.T + noise(det)
-        return residual(np.array([det.range_m, det.bearing_rad]), measure(track.x, det)), S
 
     def associate(
         self, detections: list[Detection], coverage: SectorCoverage | None = None, t_s: float | None = None

@@ -14,6 +14,7 @@ from estimation.tracker import (
     check_covariance,
     estimate,
     initial_state,
+    innovation,
     jacobian,
     kinematics_jacobian,
     kinematics_jacobian_numeric,
@@ -224,7 +225,7 @@ def test_track_score_adds_the_log_likelihood_ratio_of_each_hit_and_miss():
     t1, (d1,) = scans[1]
     probe = copy.deepcopy(tracker)
     probe.predict(probe.tracks[0], d1.stamp_s)
-    y, S = probe._innovation(probe.tracks[0], d1)
+    y, S = innovation(probe.tracks[0], d1)
     nis = float(y @ np.linalg.solve(S, y))
     tracker.step(t1, [d1])
     track = next(t for t in tracker.tracks if t.track_id == 1)
@@ -269,7 +270,7 @@ def test_a_track_with_a_velocity_is_assigned_before_a_one_detection_track():
     for t in tracker.tracks:
         c = copy.deepcopy(t)
         tracker.predict(c, third.stamp_s)
-        y, S = tracker._innovation(c, third)
+        y, S = innovation(c, third)
         costs[sum(t.hits)] = float(y @ np.linalg.solve(S, y)) + math.log(np.linalg.det(S))
     assert costs[1] < costs[2] < tracker.gate  # alone on cost the fresh track would win
     tracker.step(6.0, [third])
@@ -385,7 +386,7 @@ def test_a_coasting_track_abeam_does_not_take_a_false_echo_inside_the_sector():
         track.confirmed, track.hits = True, [True] * 6
         tracker.tracks = [track]
         echo = det(35.0, math.radians(-58.0), t=1.0)
-        y, S = tracker._innovation(track, echo)
+        y, S = innovation(track, echo)
         assert float(y @ np.linalg.solve(S, y)) < tracker.gate  # the plain gate lets it in
         tracker.step(1.0, [echo], coverage)
         results[coverage is None] = sum(track.hits)
