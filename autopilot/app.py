@@ -14,6 +14,7 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -90,6 +91,8 @@ class AutopilotApp:
     _busy_s: float = 0.0
     _load_window_start_s: float = field(default_factory=time.monotonic)
     _load: float = 0.0
+    longest_cycle_ms: float = 0.0  # of the control cycle's compute, since start (logged at close)
+    _planner: ThreadPoolExecutor | None = None
 
     def __post_init__(self) -> None:
         self._defaults = self.config
@@ -109,6 +112,9 @@ class AutopilotApp:
         else:
             self.missions.items = stored_items
         self.core.set_track(self.missions.track())
+        if self.config.avoidance.background_planning:
+            self._planner = ThreadPoolExecutor(1, thread_name_prefix="avoidance-plan")
+            self.core.avoidance.executor = self._planner
         rates = dict(DEFAULT_RATES_HZ)
         rates.update(self.config.mavlink.rates_hz)
         self.streams = StreamScheduler({k: v for k, v in rates.items() if v > 0})
@@ -146,7 +152,9 @@ class AutopilotApp:
                 self.navigator.on_ahrs(sample)
                 self._fuse_dvl()
                 self._handle_mavlink()
+                c0 = time.perf_counter()
                 ran += self._cycle()
+                self.longest_cycle_ms = max(self.longest_cycle_ms, (time.perf_counter() - c0) * 1e3)
             elif r.data_type_id == ESC_STATUS_DTID:
                 s = esc_status_from_dronecan(r.payload, time.monotonic())
                 if 0 <= s.esc_index < ESC_COUNT:
@@ -323,6 +331,9 @@ class AutopilotApp:
         self.missions.changed = False
         self._persist_mission()
         self.core.set_track(self.missions.track())
+        if self.config.avoidance.background_planning:
+            self._planner = ThreadPoolExecutor(1, thread_name_prefix="avoidance-plan")
+            self.core.avoidance.executor = self._planner
         self.core._event(f"Mission: {max(0, len(self.missions.items) - 1)} items")
 
     def _param(self, msg: Any, channel: Any) -> None:
@@ -488,6 +499,8 @@ class AutopilotApp:
             self.sonar.close()
         if self.contact_log is not None:
             self.contact_log.close()
+        if self._planner is not None:
+            self._planner.shutdown(wait=False, cancel_futures=True)
         self.router.close()
 
 

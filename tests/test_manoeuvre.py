@@ -2,6 +2,8 @@
 (bus-free runner: the SITL's 3-DOF model, the autopilot's controller, contacts fed as truth)."""
 
 import math
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 
 import numpy as np
@@ -85,6 +87,38 @@ def test_plan_p1_side_and_prediction(passing, sign):
     assert math.copysign(1, cmd.heading_rad) == sign
     assert cmd.prediction is not None and cmd.prediction.cpa_m[1] >= 25.0
     assert any(e.startswith("Avoidance turn") for e in av.events)
+
+
+def test_a_background_plan_is_the_inline_plan_and_the_track_course_is_held_meanwhile():
+    own = OwnMotion(0.0, 0.0, 0.0, 1.0, 0.0)
+    threats = [Threat(P1, 25.0, 1)]
+    inline = Avoidance(AvoidanceParams(sigma_k=0.0)).step(0.0, own, 0.0, 1.0, (400.0, 0.0), 0.0, threats)
+    gate = threading.Event()
+    with ThreadPoolExecutor(1) as pool:
+        pool.submit(gate.wait)  # the worker is busy: the plan waits behind this
+        av = Avoidance(AvoidanceParams(sigma_k=0.0), executor=pool)
+        for k in range(3):
+            held = av.step(0.02 * k, own, 0.0, 1.0, (400.0, 0.0), 0.0, threats)
+            assert held.phase == Phase.TRACK and held.heading_rad == 0.0 and not av.events
+        gate.set()
+        av._pending.result(timeout=30)
+        cmd = av.step(0.1, own, 0.0, 1.0, (400.0, 0.0), 0.0, threats)
+    assert cmd.phase == Phase.TURN and cmd.heading_rad == inline.heading_rad
+    assert cmd.prediction == inline.prediction
+    assert any(e.startswith("Avoidance turn") for e in av.events)
+
+
+def test_a_plan_under_way_is_dropped_when_the_threat_goes():
+    own = OwnMotion(0.0, 0.0, 0.0, 1.0, 0.0)
+    gate = threading.Event()
+    with ThreadPoolExecutor(1) as pool:
+        pool.submit(gate.wait)
+        av = Avoidance(AvoidanceParams(sigma_k=0.0), executor=pool)
+        av.step(0.0, own, 0.0, 1.0, (400.0, 0.0), 0.0, [Threat(P1, 25.0, 1)])
+        assert av._pending is not None
+        cmd = av.step(0.02, own, 0.0, 1.0, (400.0, 0.0), 0.0, [])
+        gate.set()
+    assert cmd.phase == Phase.TRACK and av._pending is None and av.phase == Phase.TRACK
 
 
 def test_paper_law_turns_at_the_yaw_rate_limit_with_u_sign_delta():

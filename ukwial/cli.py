@@ -82,7 +82,12 @@ def _cmd_autopilot(args: argparse.Namespace) -> int:
         app.run(should_stop=stop)
     finally:
         app.close()
-    log.info("autopilot stopped after %d cycles; CAN dropped %s", app.cycles, dict(app.can_port.dropped))
+    log.info(
+        "autopilot stopped after %d cycles (longest %.1f ms); CAN dropped %s",
+        app.cycles,
+        app.longest_cycle_ms,
+        dict(app.can_port.dropped),
+    )
     return 0
 
 

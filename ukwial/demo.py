@@ -7,6 +7,7 @@ to the core, as the MAVLink link would.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 import logging
@@ -66,6 +67,10 @@ class InProcessLoop:
             dvl=f"127.0.0.1:{self.runner.dvl.port}",
             track=list(self.scenario.track.points),
             sonar=f"127.0.0.1:{self.runner.sonar.port}" if self.runner.sonar is not None else None,
+        )
+        # One thread, one clock: a plan takes no simulated time here, so runs repeat exactly.
+        cfg = dataclasses.replace(
+            cfg, avoidance=dataclasses.replace(cfg.avoidance, background_planning=False)
         )
         self.state = tempfile.TemporaryDirectory(prefix="ukwial-demo-")
         state = self.state_dir or Path(self.state.name)

@@ -29,6 +29,10 @@ class AvoidanceParams:
     # The return runs straight to the end of the leg (time-optimal for being on the track there);
     # a positive value rejoins the track at most this far ahead instead, for long legs.
     return_horizon_m: float = 0.0
+    # In the autopilot process a plan runs on a worker thread while the control loop holds the
+    # track course (a plan takes 90 ms at the median and 400 ms at worst, `ukwial bench cycle`: 5-20
+    # control cycles). Deterministic runners (campaign, benches, the in-process demo) plan inline.
+    background_planning: bool = True
 
     def validate(self) -> None:
         if self.passing not in ("astern", "ahead", "fastest"):

@@ -30,6 +30,7 @@ Methods (``AvoidanceParams.method``):
 from __future__ import annotations
 
 import math
+from concurrent.futures import Executor, Future
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
@@ -343,8 +344,12 @@ class Avoidance:
     _return_cross_sign: float = 0.0
     _focus: int = 0
     _escaping: bool = False
+    # Given one, plans are submitted to it and the track course is held until the plan is ready.
+    executor: Executor | None = None
+    _pending: Future[tuple[int, float, Prediction] | None] | None = None
 
     def reset(self) -> None:
+        self._pending = None  # a plan under way is for a situation that is gone
         self._escaping = False
         self.phase = Phase.TRACK
         self.prediction = None
@@ -470,8 +475,18 @@ class Avoidance:
         if self.phase == Phase.TRACK:
             forbidding = self._threatened(desired_rad, speed_mps, threats)
             if not forbidding:
+                self._pending = None
                 return Command(speed_mps, desired_rad, None, Phase.TRACK)
-            plan = self._plan(own, desired_rad, speed_mps, goal, threats)
+            if self.executor is None:
+                plan = self._plan(own, desired_rad, speed_mps, goal, threats)
+            else:
+                if self._pending is None:
+                    self._pending = self.executor.submit(
+                        self._plan, own, desired_rad, speed_mps, goal, threats
+                    )
+                if not self._pending.done():
+                    return Command(speed_mps, desired_rad, None, Phase.TRACK)
+                plan, self._pending = self._pending.result(), None
             if plan is None:
                 self._goal, self._threats, self._held = goal, tuple(forbidding), desired_rad
                 # Out of the escape the manoeuvre goes on at cruise: a held speed of zero would leave a
