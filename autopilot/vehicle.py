@@ -203,7 +203,10 @@ class VehicleCore:
         start = self.guidance.origin if index == 0 else self.guidance.points[index - 1]
         goal = self.guidance.points[index]
         course = math.atan2(goal[1] - start[1], goal[0] - start[0])
-        return math.remainder(course - own.heading_rad, 2 * math.pi)
+        # The bow stays inside the sector (5 deg in): turned far off the track by avoidance, the
+        # vehicle must still see where it is going.
+        reach = max(0.0, half_sector_rad - math.radians(5.0))
+        return max(-reach, min(reach, math.remainder(course - own.heading_rad, 2 * math.pi)))
 
     # ---- events -------------------------------------------------------------------------------
     def _event(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:

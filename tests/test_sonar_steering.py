@@ -30,9 +30,10 @@ def test_the_sector_looks_along_the_leg_in_auto_and_ahead_otherwise():
     ):
         assert core.handle(msg, 0.0)[0].result == mavlink.MAV_RESULT_ACCEPTED
     core.step(own(0.0), 0.1)
-    # The first leg runs 045 from the start; the bow is at 000 (or turned away to 300).
-    assert core.sonar_centre_rad(own(0.0)) == pytest.approx(math.radians(45.0), abs=1e-6)
-    assert core.sonar_centre_rad(own(-60.0)) == pytest.approx(math.radians(105.0), abs=1e-6)
+    # The first leg runs 045 from the start; the bow is at 000 (or turned away to 300, when the
+    # leg's course is 105 deg off: the sector goes as far as keeps the bow 5 deg inside it).
+    assert core.sonar_centre_rad(own(0.0), "track") == pytest.approx(math.radians(45.0), abs=1e-6)
+    assert core.sonar_centre_rad(own(-60.0), "track") == pytest.approx(math.radians(55.0), abs=1e-6)
 
 
 def test_synthetic_sonar_centre_is_clamped_and_covers_what_it_sweeps():
