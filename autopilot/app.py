@@ -331,9 +331,6 @@ class AutopilotApp:
         self.missions.changed = False
         self._persist_mission()
         self.core.set_track(self.missions.track())
-        if self.config.avoidance.background_planning:
-            self._planner = ThreadPoolExecutor(1, thread_name_prefix="avoidance-plan")
-            self.core.avoidance.executor = self._planner
         self.core._event(f"Mission: {max(0, len(self.missions.items) - 1)} items")
 
     def _param(self, msg: Any, channel: Any) -> None:

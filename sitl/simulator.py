@@ -236,6 +236,10 @@ class SitlRunner:
         if self.sonar is not None:
             self.sonar.serve(sim.t_s, sim.x[0:3].copy(), sim.contacts())
         # The AHRS frame goes last: in lockstep it is the autopilot's cue to compute this tick's command.
+        self._cue()
+
+    def _cue(self) -> None:
+        sim = self.sim
         self._ports[sim.scenario.sensors.ahrs.node_id].broadcast(ahrs_solution(sim.ahrs()), PRIORITY_HIGH)
 
     def tick(self, *, lockstep: bool) -> None:
@@ -258,9 +262,7 @@ class SitlRunner:
         while not self.absorb_commands(resend_s):
             if should_stop():
                 return False
-            self._ports[self.sim.scenario.sensors.ahrs.node_id].broadcast(
-                ahrs_solution(self.sim.ahrs()), PRIORITY_HIGH
-            )
+            self._cue()
         log.info("autopilot commands arriving: lockstep engaged at t=%.2f s", self.sim.t_s)
         self._absent = False
         self.sim.advance()
