@@ -10,8 +10,8 @@ p99 of the per-cycle time (estimates plus avoidance), of the tracker's per-sweep
 cycles that include a sweep. Writes ``DIR/cycle.json``.
 
 The cycle in which a manoeuvre is planned is rarer and dearer (candidate sides and speeds rolled out
-to the goal): ``plan_cycle_ms`` times it on its own, over encounters drawn as the campaign's kinds
-are, 1-5 contacts on collision courses as first confirmed (60-100 m).
+to the goal): ``plan_cycle_ms`` times it on its own, over 100 random encounters of 1-5 contacts, each
+on a collision course (0-1.5 m/s, meeting the vehicle 60-200 s ahead, at least 30 m away).
 """
 
 from __future__ import annotations
