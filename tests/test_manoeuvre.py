@@ -196,3 +196,10 @@ def test_a_young_tracks_inflated_circle_does_not_send_the_vehicle_running_alongs
     cmd = av.step(0.0, own, 0.0, 1.0, (200.0, 0.0), 0.0, [young])
     assert cmd.prediction is not None and math.isfinite(cmd.prediction.time_loss_s)
     assert cmd.prediction.cpa_m[10] >= 50.0
+    # And the vehicle does stop, heading held: no course keeps the inflated circle stopped, which
+    # once sent it escaping at cruise on the course running alongside (the plan's prediction lost).
+    assert cmd.prediction.speed_mps == 0.0
+    for k in range(1, 4):
+        held = av.step(0.1 * k, own, 0.0, 1.0, (200.0, 0.0), 0.0, [young])
+        assert held.speed_mps == 0.0 and held.heading_rad == own.heading_rad
+        assert held.phase in (Phase.TURN, Phase.CLOSING)

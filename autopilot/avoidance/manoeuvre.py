@@ -521,6 +521,14 @@ class Avoidance:
             speed = self._speed = speed_mps
         ok = ok_cruise if speed == speed_mps else admissible(courses, speed, threats, p.horizon_s)[0]
         if not ok.any():
+            if speed == 0.0 and self._stopped_keeps_d_b(threats):
+                # The plan was to stop and let the contacts by: no course keeps the inflated circles
+                # stopped, and the rollout that chose this plan waits, heading held, until they draw
+                # away. Escaping at cruise instead (the straight run that keeps the CPA largest) is
+                # another manoeuvre, the plan's prediction no longer holds, and it can run alongside
+                # a contact for minutes.
+                self._held = own.heading_rad
+                return Command(0.0, own.heading_rad, None, self.phase, self._threats, self.prediction)
             return self._escape(own, goal_course, speed_mps, threats)
         i = follow_boundary(ok, _index(courses, self._held, step), self._side)
         assert i is not None
@@ -544,6 +552,13 @@ class Avoidance:
             self._set_phase(Phase.TRACK, "back on the track")
             return Command(speed_mps, desired_rad, None, Phase.TRACK)
         return Command(speed, course, None, self.phase, self._threats, self.prediction)
+
+    def _stopped_keeps_d_b(self, threats: list[Threat]) -> bool:
+        """Whether, stopped, every contact's CPA stays at the uninflated D_b."""
+        cpa, tcpa, _ = cpa_grids(threats, 0.0, np.zeros(1))
+        dist = np.array([t.encounter.distance_m for t in threats])
+        ahead = (tcpa[:, 0] > 0) & (tcpa[:, 0] < self.params.horizon_s)
+        return bool((np.where(ahead, cpa[:, 0], dist) >= self.params.safe_distance_m).all())
 
     def _escape(self, own: OwnMotion, centre_rad: float, speed_mps: float, threats: list[Threat]) -> Command:
         courses = _grid(centre_rad, math.radians(self.params.course_step_deg))
