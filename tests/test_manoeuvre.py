@@ -203,3 +203,44 @@ def test_a_young_tracks_inflated_circle_does_not_send_the_vehicle_running_alongs
         held = av.step(0.1 * k, own, 0.0, 1.0, (200.0, 0.0), 0.0, [young])
         assert held.speed_mps == 0.0 and held.heading_rad == own.heading_rad
         assert held.phase in (Phase.TURN, Phase.CLOSING)
+
+
+@pytest.mark.parametrize("replan_s", [8.0, 0.0])
+def test_a_manoeuvre_that_stops_ending_is_re_planned(replan_s):
+    """Passing ahead of a contact first estimated slower than us (0.8 m/s); a sweep later it is
+    faster (1.2 m/s), and the ahead side now runs alongside it for ever (the tracked P3 met its
+    contact at 0.5-6.4 m so). The re-plan, a sweep into the manoeuvre, lets it cross ahead instead."""
+    av = Avoidance(AvoidanceParams(passing="ahead", sigma_k=0.0, replan_s=replan_s))
+    own = OwnMotion(0.0, 0.0, 0.0, 1.0, 0.0)
+    slow = Threat(Encounter(120.0, math.radians(45.0), 0.8, math.radians(270.0)), 25.0, 1)
+    first = av.step(0.0, own, 0.0, 1.0, (400.0, 0.0), 0.0, [slow])
+    assert first.phase == Phase.TURN and first.prediction is not None and first.prediction.side == "port"
+    fast = Threat(Encounter(110.0, math.radians(45.0), 1.2, math.radians(270.0)), 25.0, 1)
+    av.events.clear()
+    early = av.step(4.0, own, 0.0, 1.0, (400.0, 0.0), 0.0, [fast])
+    assert early.prediction == first.prediction and not any("re-plan" in e for e in av.events)
+    cmd = av.step(8.0, own, 0.0, 1.0, (400.0, 0.0), 0.0, [fast])
+    if replan_s == 0.0:
+        assert cmd.prediction == first.prediction and cmd.heading_rad < math.radians(-60.0)
+        return
+    assert any(e.startswith("Avoidance re-plan") for e in av.events)
+    assert cmd.prediction is not None and cmd.prediction != first.prediction
+    assert math.isfinite(cmd.prediction.time_loss_s) and cmd.prediction.cpa_m[1] >= 25.0
+    assert cmd.speed_mps < 1.0 or cmd.prediction.side != "port"
+
+
+def test_a_re_plan_runs_in_the_background_like_the_first_plan():
+    own = OwnMotion(0.0, 0.0, 0.0, 1.0, 0.0)
+    slow = Threat(Encounter(120.0, math.radians(45.0), 0.8, math.radians(270.0)), 25.0, 1)
+    fast = Threat(Encounter(110.0, math.radians(45.0), 1.2, math.radians(270.0)), 25.0, 1)
+    with ThreadPoolExecutor(1) as pool:
+        av = Avoidance(AvoidanceParams(passing="ahead", sigma_k=0.0), executor=pool)
+        av.step(0.0, own, 0.0, 1.0, (400.0, 0.0), 0.0, [slow])
+        av._pending.result(timeout=30)
+        first = av.step(0.02, own, 0.0, 1.0, (400.0, 0.0), 0.0, [slow])
+        held = av.step(8.1, own, 0.0, 1.0, (400.0, 0.0), 0.0, [fast])
+        assert av._replanning is not None and held.prediction == first.prediction
+        av._replanning.result(timeout=30)
+        cmd = av.step(8.2, own, 0.0, 1.0, (400.0, 0.0), 0.0, [fast])
+    assert av._replanning is None and cmd.prediction != first.prediction
+    assert any(e.startswith("Avoidance re-plan") for e in av.events)

@@ -33,14 +33,17 @@ class AvoidanceParams:
     # track course (a plan takes 90 ms at the median and 400 ms at worst, `ukwial bench cycle`: 5-20
     # control cycles). Deterministic runners (campaign, benches, the in-process demo) plan inline.
     background_planning: bool = True
+    # During a manoeuvre the plan is made again this often from where the vehicle is, and taken when
+    # it is safer than going on (0: never). About a sonar sweep: what the estimates change at.
+    replan_s: float = 8.0
 
     def validate(self) -> None:
         if self.passing not in ("astern", "ahead", "fastest"):
             raise ValueError("passing must be astern, ahead or fastest")
         if self.method not in ("constrained", "paper", "paper_lead", "fixed30", "none"):
             raise ValueError("method must be constrained, paper, paper_lead, fixed30 or none")
-        if self.margin_m < 0 or self.return_horizon_m < 0 or self.max_inflation < 0:
-            raise ValueError("margin_m, return_horizon_m and max_inflation must not be negative")
+        if self.margin_m < 0 or self.return_horizon_m < 0 or self.max_inflation < 0 or self.replan_s < 0:
+            raise ValueError("margin_m, return_horizon_m, max_inflation and replan_s must not be negative")
         if self.safe_distance_m <= 0 or self.sigma_k < 0 or self.horizon_s <= 0:
             raise ValueError("safe distance and horizon positive, sigma_k not negative")
 

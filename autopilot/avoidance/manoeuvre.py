@@ -347,9 +347,12 @@ class Avoidance:
     # Given one, plans are submitted to it and the track course is held until the plan is ready.
     executor: Executor | None = None
     _pending: Future[tuple[int, float, Prediction] | None] | None = None
+    _replanning: Future[tuple[int, float, Prediction] | None] | None = None
+    _planned_s: float = 0.0
 
     def reset(self) -> None:
         self._pending = None  # a plan under way is for a situation that is gone
+        self._replanning = None
         self._escaping = False
         self.phase = Phase.TRACK
         self.prediction = None
@@ -397,6 +400,18 @@ class Avoidance:
         goal: tuple[float, float],
         threats: list[Threat],
     ) -> tuple[int, float, Prediction] | None:
+        """(side, speed, prediction) of the manoeuvre to make, or None when no course keeps D_b."""
+        scored = self._scored_plan(own, desired_rad, speed_mps, goal, threats)
+        return None if scored is None else scored[1]
+
+    def _scored_plan(
+        self,
+        own: OwnMotion,
+        desired_rad: float,
+        speed_mps: float,
+        goal: tuple[float, float],
+        threats: list[Threat],
+    ) -> tuple[tuple[float, bool, float, float], tuple[int, float, Prediction]] | None:
         p = self.params
         step = math.radians(p.course_step_deg)
         courses = _grid(desired_rad, step)
@@ -450,15 +465,48 @@ class Avoidance:
             # never passes it: the contact drops out of the sonar's sector and the return meets it
             # unseen); then the shortfall below the circles inflated by the estimates' uncertainty;
             # then the time loss.
-            nominal = max(0.0, *(p.safe_distance_m - 0.5 - cpas[t.track_id] for t in threats))
-            deficit = max(0.0, *(t.d_b_m - p.margin_m - 0.5 - cpas[t.track_id] for t in threats))
-            score = (round(nominal, 1), not math.isfinite(loss), round(deficit, 1), min(loss, 1e6))
+            score = self._score(loss, cpas, threats)
             if best is None or score < best[0]:
                 side_name = "none" if i == centre else ("starboard" if side > 0 else "port")
                 best = (score, side, s, Prediction(round(loss, 2), cpas, round(turned, 1), s, side_name))
         if best is None:
             return None
-        return best[1], best[2], best[3]
+        return best[0], (best[1], best[2], best[3])
+
+    def _score(
+        self, loss: float, cpas: dict[int, float], threats: list[Threat]
+    ) -> tuple[float, bool, float, float]:
+        p = self.params
+        nominal = max(0.0, *(p.safe_distance_m - 0.5 - cpas[t.track_id] for t in threats))
+        deficit = max(0.0, *(t.d_b_m - p.margin_m - 0.5 - cpas[t.track_id] for t in threats))
+        return (round(nominal, 1), not math.isfinite(loss), round(deficit, 1), min(loss, 1e6))
+
+    def _replan(
+        self, own: OwnMotion, speed_mps: float, threats: list[Threat]
+    ) -> tuple[int, float, Prediction] | None:
+        """Mid-manoeuvre: the plan again from here, taken only when it is safer than going on with
+        the side and speed chosen (less predicted shortfall below D_b, or a manoeuvre that ends where
+        the present one runs alongside a contact for ever). Time loss alone never swaps a side: the
+        estimates of a young track move, and flapping between sides is the worst of both."""
+        goal_course = math.atan2(self._goal[1] - own.east_m, self._goal[0] - own.north_m)
+        relevant: list[Threat] = []
+        admissible(
+            _grid(goal_course, math.radians(self.params.course_step_deg)),
+            speed_mps,
+            threats,
+            self.params.horizon_s,
+            relevant,
+        )
+        if not relevant:
+            return None
+        loss, cpas, _ = rollout(
+            own, self._goal, relevant, self.params, self.limits, speed_mps, self._speed, self._side
+        )
+        going_on = self._score(loss, cpas, relevant)
+        scored = self._scored_plan(own, goal_course, speed_mps, self._goal, threats)
+        if scored is None or scored[0][:2] >= going_on[:2]:
+            return None
+        return scored[1]
 
     def _constrained(
         self,
@@ -495,6 +543,7 @@ class Avoidance:
                 return self._escape(own, desired_rad, speed_mps, threats)
             self._side, self._speed, self.prediction = plan
             self._held, self._goal, self._threats = desired_rad, goal, tuple(forbidding)
+            self._planned_s = now_s
             pr = self.prediction
             # STATUSTEXT carries 50 characters: the manoeuvre, then what it is predicted to give.
             self._set_phase(Phase.TURN, f"{pr.side} {pr.heading_change_deg:.0f} deg, {pr.speed_mps:.1f} m/s")
@@ -504,6 +553,10 @@ class Avoidance:
             self.events.append(
                 f"Predicted CPA {worst[1]:.0f} m (contact {worst[0]}), loss {min(pr.time_loss_s, 9999):.0f} s"
             )
+        elif self.phase in (Phase.TURN, Phase.CLOSING):
+            self._maybe_replan(now_s, own, speed_mps, threats)
+        else:
+            self._replanning = None
         goal_course = math.atan2(self._goal[1] - own.east_m, self._goal[0] - own.north_m)
         courses = _grid(goal_course, step)
         centre = len(courses) // 2
@@ -552,6 +605,33 @@ class Avoidance:
             self._set_phase(Phase.TRACK, "back on the track")
             return Command(speed_mps, desired_rad, None, Phase.TRACK)
         return Command(speed, course, None, self.phase, self._threats, self.prediction)
+
+    def _maybe_replan(self, now_s: float, own: OwnMotion, speed_mps: float, threats: list[Threat]) -> None:
+        """Every ``replan_s`` of a manoeuvre (a sonar sweep or so: the estimates move, a contact
+        turns, another one appears), the plan again from where the vehicle is; see ``_replan``."""
+        if self._replanning is None:
+            if self.params.replan_s <= 0 or now_s - self._planned_s < self.params.replan_s:
+                return
+            self._planned_s = now_s
+            if self.executor is not None:
+                self._replanning = self.executor.submit(self._replan, own, speed_mps, threats)
+                return
+            plan = self._replan(own, speed_mps, threats)
+        elif self._replanning.done():
+            plan, self._replanning = self._replanning.result(), None
+        else:
+            return
+        if plan is None:
+            return
+        self._side, self._speed, self.prediction = plan
+        # As a new plan starts: from the course back to the goal, the first admissible one on the
+        # side chosen (what the rollout that chose it does).
+        self._held = math.atan2(self._goal[1] - own.east_m, self._goal[0] - own.north_m)
+        pr = self.prediction
+        self.phase = Phase.TURN
+        self.events.append(
+            f"Avoidance re-plan: {pr.side} {pr.heading_change_deg:.0f} deg, {pr.speed_mps:.1f} m/s"
+        )
 
     def _stopped_keeps_d_b(self, threats: list[Threat]) -> bool:
         """Whether, stopped, every contact's CPA stays at the uninflated D_b."""
