@@ -9,7 +9,7 @@ from pathlib import Path
 from autopilot.avoidance.constrain import AvoidanceParams
 from autopilot.control import ControlParams
 from autopilot.guidance import GuidanceParams
-from autopilot.sonar_steering import STEERING
+from autopilot.sonar_steering import DEFAULT_STEERING, STEERING
 from autopilot.vehicle import CoreParams, FailsafeParams
 from drivers.config import CanSpec, from_mapping, load_toml, parse_host_port
 from drivers.ping360 import SonarProfile
@@ -109,10 +109,10 @@ class SonarSection:
     # turned away from its track to avoid one contact still sees others coming along it. "watch": the
     # bow kept inside the sector, which turns towards the confirmed contacts that close (a contact
     # that made the vehicle turn stays in view instead of coasting unseen while the return heads
-    # back to it). Campaign seeds 0-399: runs below 0.9 D_b bow 18, watch 14; but with "watch" the
-    # tracked P3 (passing ahead of a contact as fast as we are) ran ahead of it for 300 s and met it
-    # at 0.5-6.4 m in 3 of 10 runs (bench avoidance), so "bow" stays the default (issue notes).
-    steer: str = "bow"
+    # back to it). Campaign seeds 0-399: runs below 0.9 D_b watch 13, bow 18. (Before the re-plan,
+    # "watch" had the tracked P3 run ahead of its contact for 300 s and meet it at 0.5-6.4 m in 3 of
+    # 10 runs; with it, all ten keep 28 m.)
+    steer: str = DEFAULT_STEERING
     # Every sweep's confirmed contacts, with their sigmas, in STATE_DIR/logs/contacts.jsonl (rotated
     # like the .tlog): what the ground station's AIS_VESSEL cannot carry, for post-dive analysis.
     contact_log: bool = True

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from autopilot.config import SonarSection
 from autopilot.modes import Mode
 from autopilot.sonar_steering import watch_centre
 from autopilot.vehicle import CoreParams, VehicleCore
@@ -38,7 +39,7 @@ def test_the_sector_looks_along_the_leg_in_auto_and_ahead_otherwise():
 
 def test_synthetic_sonar_centre_is_clamped_and_covers_what_it_sweeps():
     sonar = SyntheticSonar(p_detect=1.0, clutter_per_scan=0.0, steer="track")
-    assert SyntheticSonar().steer == "bow"  # the default, as [sonar] steer's
+    assert SyntheticSonar().steer == SonarSection().steer == "watch"  # the default, as [sonar] steer's
     assert sonar.centre_rad(math.radians(30.0)) == pytest.approx(math.radians(30.0))
     assert sonar.centre_rad(math.radians(170.0)) == pytest.approx(math.radians(117.0))
     assert SyntheticSonar(steer="bow").centre_rad(1.0) == 0.0

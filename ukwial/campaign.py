@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from autopilot.avoidance.constrain import AvoidanceParams
+from autopilot.sonar_steering import DEFAULT_STEERING
 from sitl.contacts import ContactSpec, Manoeuvre
 from sitl.scenario import Scenario, SimSpec, TrackSpec, VehicleStart
 from ukwial.encounter import SyntheticSonar, nominal_arrival, run_encounter
@@ -157,7 +158,7 @@ def one(job: tuple[int, float, str]) -> dict[str, Any]:
 
 
 def run_campaign(
-    out: Path, runs: int = 1000, seed0: int = 0, workers: int = 2, steer: str = "bow"
+    out: Path, runs: int = 1000, seed0: int = 0, workers: int = 2, steer: str = DEFAULT_STEERING
 ) -> dict[str, Any]:
     """``steer`` is the sonar sector's steering ([sonar] steer): ``watch``, ``bow`` or ``track``."""
     from tqdm import tqdm

@@ -8,7 +8,7 @@ import signal
 import sys
 from pathlib import Path
 
-from autopilot.sonar_steering import STEERING
+from autopilot.sonar_steering import DEFAULT_STEERING, STEERING
 from drivers.config import CanSpec, parse_host_port
 from drivers.errors import UkwialError
 
@@ -187,7 +187,7 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--runs", type=int, default=1000)
     c.add_argument("--seed", type=int, default=0, help="first seed")
     c.add_argument("--workers", type=int, default=2)
-    c.add_argument("--steer", choices=STEERING, default="bow", help="the sonar sector's steering")
+    c.add_argument("--steer", choices=STEERING, default=DEFAULT_STEERING, help="the sonar sector's steering")
     c.add_argument("--out", required=True)
     c.set_defaults(func=_cmd_campaign)
 

@@ -19,6 +19,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from autopilot.avoidance.constrain import AvoidanceParams
 from autopilot.avoidance.manoeuvre import Phase
 from autopilot.modes import Mode
+from autopilot.sonar_steering import DEFAULT_STEERING
 from autopilot.vehicle import CoreParams, VehicleCore
 from estimation.coverage import SectorCoverage
 from estimation.navigation import OwnShip
@@ -51,7 +52,7 @@ class SyntheticSonar:
     heading_sigma_rad: float = math.radians(0.2)
     p_detect: float = 0.9
     clutter_per_scan: float = 1.0
-    steer: str = "bow"  # or "watch" or "track", as the autopilot steers the Ping360's sector ([sonar] steer)
+    steer: str = DEFAULT_STEERING  # bow, watch or track: as the autopilot steers the Ping360's sector
 
     def centre_rad(self, wanted_rad: float) -> float:
         """The sector's centre off the bow, kept short of the stern as the driver keeps it."""
