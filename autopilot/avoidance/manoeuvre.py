@@ -482,13 +482,19 @@ class Avoidance:
         return (round(nominal, 1), not math.isfinite(loss), round(deficit, 1), min(loss, 1e6))
 
     def _replan(
-        self, own: OwnMotion, speed_mps: float, threats: list[Threat]
+        self,
+        own: OwnMotion,
+        speed_mps: float,
+        goal: tuple[float, float],
+        going: tuple[int, float],
+        threats: list[Threat],
     ) -> tuple[int, float, Prediction] | None:
         """Mid-manoeuvre: the plan again from here, taken only when it is safer than going on with
         the side and speed chosen (less predicted shortfall below D_b, or a manoeuvre that ends where
         the present one runs alongside a contact for ever). Time loss alone never swaps a side: the
-        estimates of a young track move, and flapping between sides is the worst of both."""
-        goal_course = math.atan2(self._goal[1] - own.east_m, self._goal[0] - own.north_m)
+        estimates of a young track move, and flapping between sides is the worst of both. ``going``:
+        the (side, speed) under way; passed in, as the plan may run on a worker thread."""
+        goal_course = math.atan2(goal[1] - own.east_m, goal[0] - own.north_m)
         relevant: list[Threat] = []
         admissible(
             _grid(goal_course, math.radians(self.params.course_step_deg)),
@@ -499,11 +505,10 @@ class Avoidance:
         )
         if not relevant:
             return None
-        loss, cpas, _ = rollout(
-            own, self._goal, relevant, self.params, self.limits, speed_mps, self._speed, self._side
-        )
+        side, speed = going
+        loss, cpas, _ = rollout(own, goal, relevant, self.params, self.limits, speed_mps, speed, side)
         going_on = self._score(loss, cpas, relevant)
-        scored = self._scored_plan(own, goal_course, speed_mps, self._goal, threats)
+        scored = self._scored_plan(own, goal_course, speed_mps, goal, threats)
         if scored is None or scored[0][:2] >= going_on[:2]:
             return None
         return scored[1]
@@ -540,6 +545,7 @@ class Avoidance:
                 # Out of the escape the manoeuvre goes on at cruise: a held speed of zero would leave a
                 # vehicle that stopped behind a slow contact waiting for ever.
                 self._side, self._speed = 1, speed_mps
+                self._planned_s = now_s - p.replan_s  # out of the escape, a plan is sought at once
                 return self._escape(own, desired_rad, speed_mps, threats)
             self._side, self._speed, self.prediction = plan
             self._held, self._goal, self._threats = desired_rad, goal, tuple(forbidding)
@@ -613,10 +619,13 @@ class Avoidance:
             if self.params.replan_s <= 0 or now_s - self._planned_s < self.params.replan_s:
                 return
             self._planned_s = now_s
+            going = (self._side, self._speed)
             if self.executor is not None:
-                self._replanning = self.executor.submit(self._replan, own, speed_mps, threats)
+                self._replanning = self.executor.submit(
+                    self._replan, own, speed_mps, self._goal, going, threats
+                )
                 return
-            plan = self._replan(own, speed_mps, threats)
+            plan = self._replan(own, speed_mps, self._goal, going, threats)
         elif self._replanning.done():
             plan, self._replanning = self._replanning.result(), None
         else:

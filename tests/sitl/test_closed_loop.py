@@ -149,4 +149,8 @@ def test_guided_heading_step_then_yaw_rate_then_timeout_hold(stack_factory):
     print(f"yaw-rate setpoint 5.0 deg/s: followed at {mean_rate:.2f} deg/s")
     assert mean_rate == pytest.approx(5.0, abs=0.3)
     late = [s["own"] for s in truth if s["t_s"] >= t_last + 12.0]
-    assert late and all(abs(o["u_mps"]) < 0.1 and abs(math.degrees(o["r_radps"])) < 0.5 for o in late)
+    assert late
+    worst_u = max(abs(o["u_mps"]) for o in late)
+    worst_r = max(abs(math.degrees(o["r_radps"])) for o in late)
+    print(f"holding, 12 s after the last setpoint: |u| <= {worst_u:.3f} m/s, |r| <= {worst_r:.2f} deg/s")
+    assert worst_u < 0.1 and worst_r < 0.5, (worst_u, worst_r)
