@@ -93,8 +93,17 @@ def test_encounter_over_vcan0(stack_factory, tmp_path, d_b):
     print(
         f"AIS_VESSEL: last COG {ais[-1].COG / 100:.2f} deg, {ais[-1].velocity / 100:.2f} m/s ({first.name})"
     )
-    assert abs(math.remainder(ais[-1].COG / 100 - math.degrees(last["course_rad"]), 360.0)) <= 0.01
-    assert abs(ais[-1].velocity / 100 - last["speed_mps"]) <= 0.005
+    # AIS_VESSEL goes out on its own schedule and the log once a sweep: at shutdown the last of each
+    # can be a sweep apart, so the last AIS_VESSEL must be one of the track's last logged estimates.
+    assert any(
+        abs(math.remainder(ais[-1].COG / 100 - math.degrees(c["course_rad"]), 360.0)) <= 0.01
+        and abs(ais[-1].velocity / 100 - c["speed_mps"]) <= 0.005
+        for c in [last, *history[-3:-1]]
+    ), (
+        ais[-1].COG / 100,
+        ais[-1].velocity / 100,
+        [(math.degrees(c["course_rad"]), c["speed_mps"]) for c in history[-3:]],
+    )
     coll = [m for m in gcs.seen if m.get_type() == "COLLISION"]
     assert coll and coll[0].threat_level == mavlink.MAV_COLLISION_THREAT_LEVEL_HIGH
     texts = [m.text for m in gcs.seen if m.get_type() == "STATUSTEXT"]
