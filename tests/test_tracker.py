@@ -385,10 +385,35 @@ def test_a_coasting_track_abeam_does_not_take_a_false_echo_inside_the_sector():
         track.ekf.x, track.ekf.P = x, np.diag([60.0, 60.0, 0.3, 0.3])
         track.confirmed, track.hits = True, [True] * 6
         tracker.tracks = [track]
-        echo = det(35.0, math.radians(-58.0), t=1.0)
+        echo = det(38.0, math.radians(-59.0), t=1.0)
         y, S = innovation(track, echo)
         assert float(y @ np.linalg.solve(S, y)) < tracker.gate  # the plain gate lets it in
         tracker.step(1.0, [echo], coverage)
         results[coverage is None] = sum(track.hits)
         assert track in tracker.tracks
     assert results == {True: 7, False: 6}
+
+
+def test_a_track_with_a_wide_covariance_takes_an_echo_only_where_it_beats_a_false_one():
+    """A contact tracked from three detections, then out of the sector for minutes, comes back into
+    view with a position sigma of 40 m per axis. A false echo 67 m off its mean is inside the
+    chi-square gate, but it is likelier a false echo with the contact missed (P_d N(y; 0, S) below
+    lambda (1 - P_d)), and is not taken: taken, it drags the track off the contact (campaign seed
+    460 hit the contact that way). The contact's own echo, 18 m off, is still taken."""
+    p = TrackerParams()
+    results = {}
+    for north, east in ((30.0, -30.0), (80.0, -15.0)):
+        tracker = Tracker(p)
+        track = tracker.initiate(det(90.0, 0.0))
+        track.ekf.x, track.ekf.P = np.array([90.0, 0.0, 0.3, -1.0]), np.diag([1600.0, 1600.0, 0.2, 0.2])
+        track.confirmed, track.hits = True, [True] * 3
+        tracker.tracks = [track]
+        echo = det(math.hypot(north, east), math.atan2(east, north))
+        y, S = innovation(track, echo)
+        nis = float(y @ np.linalg.solve(S, y))
+        assert nis < tracker.gate  # the plain gate lets both in
+        ratio = p.design_p_detect * math.exp(-nis / 2) / (2 * math.pi * math.sqrt(np.linalg.det(S)))
+        ratio /= p.clutter_density_per_m_rad * (1 - p.design_p_detect)
+        tracker.step(0.0, [echo])
+        results[north] = (ratio > 1.0, sum(track.hits))
+    assert results == {30.0: (False, 3), 80.0: (True, 4)}
