@@ -244,3 +244,58 @@ def test_a_re_plan_runs_in_the_background_like_the_first_plan():
         cmd = av.step(8.2, own, 0.0, 1.0, (400.0, 0.0), 0.0, [fast])
     assert av._replanning is None and cmd.prediction != first.prediction
     assert any(e.startswith("Avoidance re-plan") for e in av.events)
+
+
+def test_a_return_that_would_pass_inside_d_b_is_re_planned():
+    """Campaign seed 369 at 121 s: the manoeuvre for contact 1 is passed and the vehicle is on its way
+    back to the track, following the edge of the circles on the starboard side, when contacts of a
+    group ahead close in; going on that way is predicted 3 m inside D_b. The return is planned again
+    (it was only for the turn and the parallel closing: this run came within 0.29 D_b)."""
+    d_b = 30.96
+    own = OwnMotion(111.95, 36.19, 1.4022, 1.0, 0.0254)
+    threats = [
+        Threat(Encounter(48.64, -2.1158, 0.474, 1.9267), 36.94, 1),
+        Threat(Encounter(48.30, -1.1775, 0.574, 2.3283), 33.40, 4),
+        Threat(Encounter(42.36, -1.1724, 1.042, 1.4874), 61.93, 5),
+        Threat(Encounter(62.57, -1.0281, 0.641, 1.7206), 33.32, 6),
+        Threat(Encounter(47.37, -2.1155, 0.496, 1.8312), 37.16, 8),
+        Threat(Encounter(77.58, -0.0700, 0.421, -1.8523), 34.70, 12),
+    ]
+    goal = (350.0, 0.0)
+    params = AvoidanceParams(safe_distance_m=d_b)
+    for replan_s in (8.0, 0.0):
+        av = Avoidance(replace(params, replan_s=replan_s))
+        # The executor's state at that moment: returning, on the starboard side, at cruise.
+        av.phase, av._side, av._speed, av._held = Phase.RETURN, 1, 1.0, 1.4378
+        av._goal, av._threats, av._planned_s = goal, (1,), 100.0
+        _, cpas, _ = rollout(own, goal, threats, av.params, av.limits, 1.0, 1.0, 1)
+        assert min(cpas.values()) < d_b - 1.0  # going on is predicted inside D_b
+        cmd = av.step(121.0, own, -1.4065, 1.0, goal, 36.19, threats)
+        replanned = any(e.startswith("Avoidance re-plan") for e in av.events)
+        assert replanned == (replan_s > 0)
+        if replanned:
+            assert cmd.prediction is not None and min(cmd.prediction.cpa_m.values()) >= d_b - 0.5
+
+
+def test_a_return_is_not_re_planned_only_because_it_is_predicted_never_to_end():
+    """Campaign seed 242 at 379 s (a parallel encounter): on the way back, a young track 35 m ahead
+    runs on at 1.4 m/s, and following its circle's edge is predicted never to reach the goal, though
+    inside no D_b. In the return that alone does not re-plan: taken, the plan to stop and let it by
+    cost 196 s against 35 s for going on."""
+    d_b = 16.73
+    own = OwnMotion(345.71, -86.72, -0.8668, 1.0, -0.0006)
+    threats = [
+        Threat(Encounter(133.73, 2.1672, 0.378, 0.4400), 33.46, 6),
+        Threat(Encounter(35.22, 0.1735, 1.403, -1.1374), 33.46, 51),
+    ]
+    goal = (350.0, 0.0)
+    av = Avoidance(AvoidanceParams(safe_distance_m=d_b))
+    av.phase, av._side, av._speed, av._held = Phase.RETURN, -1, 1.0, -0.8662
+    av._goal, av._threats, av._planned_s = goal, (6,), 360.0
+    loss, cpas, _ = rollout(own, goal, threats, av.params, av.limits, 1.0, 1.0, -1)
+    assert not math.isfinite(loss) and min(cpas.values()) >= d_b  # never ends, keeps D_b
+    plan = av._scored_plan(own, math.atan2(goal[1] - own.east_m, goal[0] - own.north_m), 1.0, goal, threats)
+    assert plan is not None and math.isfinite(plan[1][2].time_loss_s)  # a plan that ends exists
+    cmd = av.step(379.1, own, 1.5017, 1.0, goal, -86.72, threats)
+    assert not any(e.startswith("Avoidance re-plan") for e in av.events)
+    assert cmd.phase == Phase.RETURN

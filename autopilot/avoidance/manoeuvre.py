@@ -488,6 +488,7 @@ class Avoidance:
         goal: tuple[float, float],
         going: tuple[int, float],
         threats: list[Threat],
+        returning: bool = False,
     ) -> tuple[int, float, Prediction] | None:
         """Mid-manoeuvre: the plan again from here, taken only when it is safer than going on with
         the side and speed chosen (less predicted shortfall below D_b, or a manoeuvre that ends where
@@ -509,7 +510,11 @@ class Avoidance:
         loss, cpas, _ = rollout(own, goal, relevant, self.params, self.limits, speed_mps, speed, side)
         going_on = self._score(loss, cpas, relevant)
         scored = self._scored_plan(own, goal_course, speed_mps, goal, threats)
-        if scored is None or scored[0][:2] >= going_on[:2]:
+        # In the return only a shortfall below D_b counts: running alongside a contact near the track's
+        # direction, which the rollout cannot see ending, costs little, and the estimates it rests on
+        # are old (the contact is often out of the sector by then).
+        keys = 1 if returning else 2
+        if scored is None or scored[0][:keys] >= going_on[:keys]:
             return None
         return scored[1]
 
@@ -559,7 +564,9 @@ class Avoidance:
             self.events.append(
                 f"Predicted CPA {worst[1]:.0f} m (contact {worst[0]}), loss {min(pr.time_loss_s, 9999):.0f} s"
             )
-        elif self.phase in (Phase.TURN, Phase.CLOSING):
+        elif self.phase in (Phase.TURN, Phase.CLOSING, Phase.RETURN):
+            # The return too: a contact that came up astern and runs with us blocks the way back,
+            # and following its circle's edge runs alongside it for ever.
             self._maybe_replan(now_s, own, speed_mps, threats)
         else:
             self._replanning = None
@@ -620,12 +627,13 @@ class Avoidance:
                 return
             self._planned_s = now_s
             going = (self._side, self._speed)
+            returning = self.phase == Phase.RETURN
             if self.executor is not None:
                 self._replanning = self.executor.submit(
-                    self._replan, own, speed_mps, self._goal, going, threats
+                    self._replan, own, speed_mps, self._goal, going, threats, returning
                 )
                 return
-            plan = self._replan(own, speed_mps, self._goal, going, threats)
+            plan = self._replan(own, speed_mps, self._goal, going, threats, returning)
         elif self._replanning.done():
             plan, self._replanning = self._replanning.result(), None
         else:
@@ -636,6 +644,10 @@ class Avoidance:
         # As a new plan starts: from the course back to the goal, the first admissible one on the
         # side chosen (what the rollout that chose it does).
         self._held = math.atan2(self._goal[1] - own.east_m, self._goal[0] - own.north_m)
+        # The manoeuvre is passed when the contacts that shape the new plan draw away, as well.
+        self._threats = tuple(
+            dict.fromkeys(self._threats + tuple(self._threatened(self._held, speed_mps, threats)))
+        )
         pr = self.prediction
         self.phase = Phase.TURN
         self.events.append(
