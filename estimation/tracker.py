@@ -83,8 +83,9 @@ class TrackerParams:
     tentative_misses: int = 2
     max_position_sigma_m: float = 30.0
     # A confirmed contact outside the sonar's sector (abeam after a turn) is still there: it coasts
-    # this far before it is forgotten, so avoidance keeps it, with its uncertainty, meanwhile.
-    max_coast_sigma_m: float = 60.0
+    # this far before it is forgotten, so avoidance keeps it, with its uncertainty, meanwhile. At 60 m
+    # a contact following 50 m astern was forgotten, and the return turned into it (campaign seed 114).
+    max_coast_sigma_m: float = 90.0
 
     def validate(self) -> None:
         if not 0 < self.gate_probability < 1 or self.confirm_m > self.confirm_n:
