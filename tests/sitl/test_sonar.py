@@ -65,33 +65,52 @@ def test_encounter_over_vcan0(stack_factory, tmp_path, d_b):
     entered = next(s["t_s"] for s in truth if _in_sector(s))
     print(f"D_b {d_b}: contact in the sector at {entered:.1f} s, first AIS_VESSEL at about {t_first:.1f} s")
     assert t_first - entered <= 5 * SCAN_S + 2.0
-    # The track the contact was first confirmed as, at its most converged (least course sigma: later
-    # it coasts out of the sector and widens): the estimate is inside 3 sigma of the truth, with the
-    # sigmas of the autopilot's contact log (AIS_VESSEL has no field for them), and those sigmas have
-    # shrunk from the prior's (1 m/s per axis) to a converged track's. The ground station got the
-    # track's estimates: its last AIS_VESSEL is the track's last logged estimate. Later tracks (the
-    # contact picked up again after the pass) are young and wide, and not what this checks.
-    track_id = first.MMSI - 970_000_000
-    history = [c for rec in stack.contact_log() for c in rec["contacts"] if c["track_id"] == track_id]
-    assert len(history) >= 5, f"track {track_id} confirmed for {len(history)} sweeps"
-    best = min(history, key=lambda c: c["sigma"]["course_rad"])
-    true = min(truth, key=lambda s: abs(s["t_s"] - best["stamp_s"]))["contacts"][0]
+
+    # The contact's most converged estimate (least course sigma) over the tracks that followed it: the
+    # estimate is inside 3 sigma of the truth, with the sigmas of the autopilot's contact log
+    # (AIS_VESSEL has no field for them), and those sigmas have shrunk from the prior's (1 m/s per
+    # axis) to a converged track's. Not only the first track the contact was confirmed as: when a
+    # young estimate turns the vehicle away, that track coasts astern, out of the sonar's view, and
+    # it is the contact picked up again that converges (one run of P2 over vcan0 went so). The ground
+    # station got that track's estimates: its last AIS_VESSEL is the track's last logged estimate.
+    def true_at(t_s):
+        return min(truth, key=lambda s: abs(s["t_s"] - t_s))
+
+    def follows(c) -> bool:
+        s = true_at(c["stamp_s"])
+        own, con = s["own"], s["contacts"][0]
+        dn, de = con["north_m"] - own["north_m"], con["east_m"] - own["east_m"]
+        off = abs(math.remainder(c["bearing_rad"] - math.atan2(de, dn), 2 * math.pi))
+        return abs(c["distance_m"] - math.hypot(dn, de)) < 15.0 and off < math.radians(10.0)
+
+    logged = [c for rec in stack.contact_log() for c in rec["contacts"] if follows(c)]
+    assert logged, "no logged estimate near the contact"
+    best = min(logged, key=lambda c: c["sigma"]["course_rad"])
+    track_id = best["track_id"]
+    history = [c for c in logged if c["track_id"] == track_id]
+    assert len(history) >= 5, f"track {track_id} followed the contact for {len(history)} sweeps"
+    true = true_at(best["stamp_s"])["contacts"][0]
     d_course = math.remainder(best["course_rad"] - true["course_rad"], 2 * math.pi)
     d_speed = best["speed_mps"] - true["speed_mps"]
     sig = best["sigma"]
     print(
-        f"track {track_id}, {len(history)} sweeps, at {best['stamp_s']:.1f} s: course error "
-        f"{math.degrees(d_course):+.2f} deg (sigma {math.degrees(sig['course_rad']):.2f}), speed error "
-        f"{d_speed:+.3f} m/s (sigma {sig['speed_mps']:.3f})"
+        f"track {track_id} (first confirmed: {first.MMSI - 970_000_000}), {len(history)} sweeps, at "
+        f"{best['stamp_s']:.1f} s: course error {math.degrees(d_course):+.2f} deg (sigma "
+        f"{math.degrees(sig['course_rad']):.2f}), speed error {d_speed:+.3f} m/s "
+        f"(sigma {sig['speed_mps']:.3f})"
     )
     assert abs(d_course) <= 3 * sig["course_rad"] and abs(d_speed) <= 3 * sig["speed_mps"]
     # Converged: the prior's speed sigma is 1 m/s per axis (course unknown); over vcan0 the best were
     # 3.4-4.4 deg and 0.05-0.07 m/s (the contact is seen on the sector's edge while the vehicle turns).
     assert sig["course_rad"] < math.radians(8.0) and sig["speed_mps"] < 0.15
+    # Every logged estimate of the track, near the contact or not: AIS_VESSEL carries each one.
+    history = [c for rec in stack.contact_log() for c in rec["contacts"] if c["track_id"] == track_id]
     last = history[-1]
-    ais = [m for m in gcs.seen if m.get_type() == "AIS_VESSEL" and m.MMSI == first.MMSI]
+    mmsi = 970_000_000 + track_id
+    ais = [m for m in gcs.seen if m.get_type() == "AIS_VESSEL" and mmsi == m.MMSI]
+    assert ais, f"no AIS_VESSEL for track {track_id}"
     print(
-        f"AIS_VESSEL: last COG {ais[-1].COG / 100:.2f} deg, {ais[-1].velocity / 100:.2f} m/s ({first.name})"
+        f"AIS_VESSEL: last COG {ais[-1].COG / 100:.2f} deg, {ais[-1].velocity / 100:.2f} m/s ({ais[-1].name})"
     )
     # AIS_VESSEL goes out on its own schedule and the log once a sweep: at shutdown the last of each
     # can be a sweep apart, so the last AIS_VESSEL must be one of the track's last logged estimates.
