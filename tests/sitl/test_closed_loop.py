@@ -152,5 +152,13 @@ def test_guided_heading_step_then_yaw_rate_then_timeout_hold(stack_factory):
     assert late
     worst_u = max(abs(o["u_mps"]) for o in late)
     worst_r = max(abs(math.degrees(o["r_radps"])) for o in late)
-    print(f"holding, 12 s after the last setpoint: |u| <= {worst_u:.3f} m/s, |r| <= {worst_r:.2f} deg/s")
-    assert worst_u < 0.1 and worst_r < 0.5, (worst_u, worst_r)
+    headings = unwrap_deg([o["heading_rad"] for o in late])
+    spread = max(headings) - min(headings)
+    print(
+        f"holding, 12 s after the last setpoint: |u| <= {worst_u:.3f} m/s, heading within {spread:.2f} deg "
+        f"(|r| <= {worst_r:.2f} deg/s)"
+    )
+    # Held: the heading itself, not the instantaneous yaw rate, whose peak on this realtime clock
+    # follows the machine's load (0.99 deg/s in one CI run, 0.25-0.33 deg/s in quiet ones, where the
+    # heading stays within 0.1-0.15 deg).
+    assert worst_u < 0.1 and spread < 0.5, (worst_u, spread, worst_r)
