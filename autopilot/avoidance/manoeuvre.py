@@ -565,8 +565,8 @@ class Avoidance:
                 f"Predicted CPA {worst[1]:.0f} m (contact {worst[0]}), loss {min(pr.time_loss_s, 9999):.0f} s"
             )
         elif self.phase in (Phase.TURN, Phase.CLOSING, Phase.RETURN):
-            # The return too: a contact that came up astern and runs with us blocks the way back,
-            # and following its circle's edge runs alongside it for ever.
+            # The return too: contacts of a group that close in while the vehicle follows the
+            # circles' edge back can meet it inside D_b (see _replan for what a return swaps on).
             self._maybe_replan(now_s, own, speed_mps, threats)
         else:
             self._replanning = None
