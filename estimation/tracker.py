@@ -324,7 +324,6 @@ class Tracker:
             reach = self.params.max_speed_mps * dt + 3.0 * np.sqrt(spread)
             near = np.hypot(zn[None] - X[:, 0:1], ze[None] - X[:, 1:2]) <= reach
             ok &= near | ~one_hit[:, None]
-        cost = np.where(ok, nis + np.log(np.where(ok, det, 1.0)), big)
         # A pair is taken only where the detection is likelier from the track than a false echo with
         # the track missed: P_d P_in N(y; 0, S) > lambda (1 - P_d P_in). Without this, a track that
         # has coasted out of the sector (its S wide, every echo inside its gate) takes the first false
@@ -334,7 +333,8 @@ class Tracker:
         keep_cost = 2.0 * math.log(pd / (2 * math.pi * self.params.clutter_density_per_m_rad)) - 2.0 * np.log(
             np.maximum(1.0 - pd * np.clip(p_in, 0.0, 1.0), 1e-12)
         )
-        cost = np.where(ok, cost - keep_cost[:, None], big)
+        # Cost: NIS + log det S (the negative log likelihood), less what keeping the pair must beat.
+        cost = np.where(ok, nis + np.log(np.where(ok, det, 1.0)) - keep_cost[:, None], big)
         # Tracks with two or more detections are assigned first, one-detection tracks then share out
         # what is left. A one-detection track has no velocity, so its gate is wide and cheap to
         # enter: left to compete, the contact's own fresh track (started from its second detection,
@@ -351,7 +351,7 @@ class Tracker:
             sub = cost[np.ix_(rows_sel, cols_sel)]
             miss = np.full((len(rows_sel), len(rows_sel)), big)
             np.fill_diagonal(miss, 0.0)
-            sub = np.hstack([np.minimum(sub, big), miss])
+            sub = np.hstack([sub, miss])
             for a, b in zip(*linear_sum_assignment(sub), strict=True):
                 if b < len(cols_sel) and sub[a, b] < 0.0:
                     pairs[rows_sel[a]] = cols_sel[b]
