@@ -95,7 +95,10 @@ def derivative(x: np.ndarray, thrust_cmd_n: np.ndarray, model: VehicleModel, B: 
     f = x[6:10]
     d = model.damping
     m11, m22, m33 = model.m11, model.m22, model.m33
-    tau = B @ f
+    # Products summed, not B @ f: a BLAS dot product fuses multiply-adds, and of a symmetric command
+    # (all four thrusters equal) leaves about 1e-15 N m of yaw moment, which the open-loop Munk
+    # moment below grows to 0.8 rad/s of yaw within two minutes (numpy 2.4 on this machine).
+    tau = (B * f).sum(axis=1)
     # C(nu) nu with rigid-body plus added mass; the last term is the destabilising Munk moment.
     c = np.array([-m22 * v * r, m11 * u * r, (m22 - m11) * u * v])
     damp = np.array(
