@@ -21,7 +21,7 @@ demo: venv
 # Debian packages for the vcan0 harness: user-mode Linux carries the CAN modules this kernel lacks.
 deb-deps:
 	@if [ "$$(id -u)" = 0 ] && ! command -v linux.uml >/dev/null 2>&1; then \
-	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq user-mode-linux kmod iproute2 >/dev/null; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq user-mode-linux kmod iproute2 gcc libc6-dev >/dev/null; \
 	fi
 
 lint: venv
