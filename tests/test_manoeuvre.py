@@ -299,3 +299,34 @@ def test_a_return_is_not_re_planned_only_because_it_is_predicted_never_to_end():
     cmd = av.step(379.1, own, 1.5017, 1.0, goal, -86.72, threats)
     assert not any(e.startswith("Avoidance re-plan") for e in av.events)
     assert cmd.phase == Phase.RETURN
+
+
+def test_a_new_contact_on_the_way_back_is_planned_for_at_once_on_time_loss_too():
+    """Campaign seed 579 at 146 s: returning from a starboard manoeuvre for contact 3, a second
+    contact (11) is confirmed 90 m off the port bow, faster than us, and forbids the way back. Going
+    on along the starboard side's edge runs alongside it for ever (predicted never to end, 34 m from
+    it against its inflated 40 m): held to that side, this run met it at 9.9 m 500 s later. A new
+    contact is a new encounter: it is planned for at once, not at the re-plan timer, and on every
+    key, time loss included; a contact already planned for is not."""
+    d_b = 20.04
+    own = OwnMotion(137.29, 21.41, -0.1003, 1.0, 0.0)
+    threats = [
+        Threat(Encounter(49.84, -2.2576, 0.834, -2.0770), 27.85, 3),
+        Threat(Encounter(90.39, -0.7751, 1.084, 1.3732), 40.08, 11),
+    ]
+    goal = (350.0, 0.0)
+    for known in ((3,), (3, 11)):
+        av = Avoidance(AvoidanceParams(safe_distance_m=d_b))
+        av.phase, av._side, av._speed, av._held = Phase.RETURN, 1, 1.0, -0.1003
+        av._goal, av._threats, av._planned_s = goal, known, 145.8  # the timer is not due
+        margin = [replace(t, d_b_m=t.d_b_m + av.params.margin_m) for t in threats]
+        loss, cpas, _ = rollout(own, goal, margin, av.params, av.limits, 1.0, 1.0, 1)
+        assert not math.isfinite(loss) and cpas[11] >= d_b  # going on: never ends, outside D_b
+        cmd = av.step(145.9, own, -1.2976, 1.0, goal, 21.41, threats)
+        replanned = any(e.startswith("Avoidance re-plan") for e in av.events)
+        assert replanned == (known == (3,))
+        if replanned:
+            pr = cmd.prediction
+            assert pr is not None and pr.side == "port" and math.isfinite(pr.time_loss_s)
+            assert min(pr.cpa_m.values()) >= d_b and cmd.heading_rad < own.heading_rad
+            assert set(av._threats) == {3, 11}

@@ -489,6 +489,7 @@ class Avoidance:
         going: tuple[int, float],
         threats: list[Threat],
         returning: bool = False,
+        fresh: bool = False,
     ) -> tuple[int, float, Prediction] | None:
         """Mid-manoeuvre: the plan again from here, taken only when it is safer than going on with
         the side and speed chosen (less predicted shortfall below D_b, or a manoeuvre that ends where
@@ -513,7 +514,9 @@ class Avoidance:
         # In the return only a shortfall below D_b counts: running alongside a contact near the track's
         # direction, which the rollout cannot see ending, costs little, and the estimates it rests on
         # are old (the contact is often out of the sector by then).
-        keys = 1 if returning else 2
+        # For a new contact every key counts, time loss included: it is a new encounter, and going on
+        # with the side under way is one candidate among the others.
+        keys = 4 if fresh else 1 if returning else 2
         if scored is None or scored[0][:keys] >= going_on[:keys]:
             return None
         return scored[1]
@@ -530,7 +533,9 @@ class Avoidance:
     ) -> Command:
         p = self.params
         step = math.radians(p.course_step_deg)
-        if self.phase == Phase.TRACK:
+        started = self.phase == Phase.TRACK  # a manoeuvre starts this cycle (or none is needed)
+        if started:
+            self._replanning = None  # one still running is for the manoeuvre before
             forbidding = self._threatened(desired_rad, speed_mps, threats)
             if not forbidding:
                 self._pending = None
@@ -564,16 +569,22 @@ class Avoidance:
             self.events.append(
                 f"Predicted CPA {worst[1]:.0f} m (contact {worst[0]}), loss {min(pr.time_loss_s, 9999):.0f} s"
             )
-        elif self.phase in (Phase.TURN, Phase.CLOSING, Phase.RETURN):
-            # The return too: contacts of a group that close in while the vehicle follows the
-            # circles' edge back can meet it inside D_b (see _replan for what a return swaps on).
-            self._maybe_replan(now_s, own, speed_mps, threats)
-        else:
-            self._replanning = None
         goal_course = math.atan2(self._goal[1] - own.east_m, self._goal[0] - own.north_m)
         courses = _grid(goal_course, step)
         centre = len(courses) // 2
         ok_cruise, _, forbidding = admissible(courses, speed_mps, threats, p.horizon_s)
+        if not started:
+            # The return too: contacts of a group that close in while the vehicle follows the
+            # circles' edge back can meet it inside D_b (see _replan for what a return swaps on).
+            # A contact that forbids the way back and was not planned for is a new encounter: it is
+            # planned for at once, on time loss as well (held to the side under way, the edge of
+            # its circle can lead the vehicle to flee ahead of a faster contact, for ever). With a
+            # plan already under way on the worker, after that one.
+            new = any(i not in self._threats for i in forbidding)
+            fresh = new and p.replan_s > 0 and self._replanning is None
+            self._maybe_replan(now_s, own, speed_mps, threats, fresh)
+            if fresh:
+                self._threats = tuple(dict.fromkeys(self._threats + tuple(forbidding)))
         speed = self._speed
         if ok_cruise[centre]:
             speed = speed_mps
@@ -619,21 +630,25 @@ class Avoidance:
             return Command(speed_mps, desired_rad, None, Phase.TRACK)
         return Command(speed, course, None, self.phase, self._threats, self.prediction)
 
-    def _maybe_replan(self, now_s: float, own: OwnMotion, speed_mps: float, threats: list[Threat]) -> None:
+    def _maybe_replan(
+        self, now_s: float, own: OwnMotion, speed_mps: float, threats: list[Threat], fresh: bool = False
+    ) -> None:
         """Every ``replan_s`` of a manoeuvre (a sonar sweep or so: the estimates move, a contact
-        turns, another one appears), the plan again from where the vehicle is; see ``_replan``."""
+        turns, another one appears), the plan again from where the vehicle is; see ``_replan``.
+        ``fresh``: a new contact forbids the way back, so a plan is made now, whatever the timer."""
         if self._replanning is None:
-            if self.params.replan_s <= 0 or now_s - self._planned_s < self.params.replan_s:
+            due = self.params.replan_s > 0 and now_s - self._planned_s >= self.params.replan_s
+            if not (due or fresh):
                 return
             self._planned_s = now_s
             going = (self._side, self._speed)
             returning = self.phase == Phase.RETURN
             if self.executor is not None:
                 self._replanning = self.executor.submit(
-                    self._replan, own, speed_mps, self._goal, going, threats, returning
+                    self._replan, own, speed_mps, self._goal, going, threats, returning, fresh
                 )
                 return
-            plan = self._replan(own, speed_mps, self._goal, going, threats, returning)
+            plan = self._replan(own, speed_mps, self._goal, going, threats, returning, fresh)
         elif self._replanning.done():
             plan, self._replanning = self._replanning.result(), None
         else:
