@@ -58,16 +58,19 @@ class Session:
             out += self.run(0.05)
         return out
 
-    def until(self, kind: str, predicate=lambda m: True, sim_s: float = 10.0):
-        """The first matching message after the previous match (messages in between stay readable)."""
+    def until(self, kind: str, predicate=lambda m: True, sim_s: float = 10.0, wall_s: float = 3.0):
+        """The first matching message after the previous match (messages in between stay readable).
+        Waits ``sim_s`` simulated and at least ``wall_s`` wall seconds: the lockstep simulation can run
+        ten times faster than the wall clock that paces the 1 Hz heartbeat."""
         end = self.loop.runner.sim.t_s + sim_s
+        wall_end = time.monotonic() + wall_s
         while True:
             seen = self.gcs.seen
             for i in range(self.mark, len(seen)):
                 if seen[i].get_type() == kind and predicate(seen[i]):
                     self.mark = i + 1
                     return seen[i]
-            if self.loop.runner.sim.t_s >= end:
+            if self.loop.runner.sim.t_s >= end and time.monotonic() >= wall_end:
                 break
             self.run(0.1)
         raise AssertionError(f"no {kind}; saw {sorted({m.get_type() for m in self.gcs.seen})}")
