@@ -22,13 +22,20 @@ long ptrace(enum __ptrace_request request, ...) {
     va_end(ap);
     static ptrace_fn real;
     if (!real) real = (ptrace_fn)dlsym(RTLD_NEXT, "ptrace");
+    /* The host's size, learnt at the first write: UML writes the FPU state at every switch to a
+     * guest process, so where its buffer is already that size the write goes straight through. */
+    static size_t host_size;
     if (request == PTRACE_SETREGSET && (long)addr == NT_X86_XSTATE && data) {
         static __thread unsigned char full[65536] __attribute__((aligned(64)));
         struct iovec *iov = data;
         struct iovec whole = {full, sizeof full};
-        if (real(PTRACE_GETREGSET, pid, (void *)NT_X86_XSTATE, &whole) == 0 && iov->iov_len < whole.iov_len) {
-            memcpy(full, iov->iov_base, iov->iov_len);
-            return real(request, pid, addr, &whole);
+        if ((host_size == 0 || iov->iov_len < host_size)
+            && real(PTRACE_GETREGSET, pid, (void *)NT_X86_XSTATE, &whole) == 0) {
+            host_size = whole.iov_len;
+            if (iov->iov_len < host_size) {
+                memcpy(full, iov->iov_base, iov->iov_len);
+                return real(request, pid, addr, &whole);
+            }
         }
     }
     return real(request, pid, addr, data);
