@@ -253,7 +253,10 @@ class AutopilotApp:
             math.radians(profile.half_sector_deg),
             profile.range_m,
         )
-        confirmed = self.tracker.step(own.stamp_s, dets, coverage)
+        me = np.array([own.north_m, own.east_m, own.v_north_mps, own.v_east_mps])
+        confirmed = self.tracker.step(
+            own.stamp_s, dets, coverage, me, self.core.params.avoidance.safe_distance_m
+        )
         self.sweeps.append((own.stamp_s, len(dets), tuple(t.track_id for t in confirmed)))
         log.debug(
             "sweep t=%.1f dets=%s tracks=%s",
@@ -261,7 +264,6 @@ class AutopilotApp:
             [(round(d.range_m, 1), round(math.degrees(d.bearing_rad), 1), round(d.stamp_s, 1)) for d in dets],
             [(t.track_id, t.confirmed, t.misses) for t in self.tracker.tracks],
         )
-        me = np.array([own.north_m, own.east_m, own.v_north_mps, own.v_east_mps])
         self.contacts = [estimate(t, me) for t in confirmed]
         if self.contact_log is not None:
             ok = self.contact_log.write(

@@ -13,7 +13,10 @@ seen the track, ln(P_d / beta_FA) - ln(2 pi) - ln|S| / 2 - NIS / 2 for a hit (be
 density in range-bearing space) and ln(1 - P_d) for a miss; the track confirms when the score passes
 ln((1 - beta) / alpha), Wald's sequential test with a false-confirmation probability alpha. A contact
 whose returns fit a straight run confirms on its third or fourth detection whatever the pattern of
-misses between them, where 4-of-5 waits, sometimes for ever, on a pattern such as 1101011.
+misses between them, where 4-of-5 waits, sometimes for ever, on a pattern such as 1101011. The two
+errors do not cost the same everywhere: a track that would pass inside the safe distance, if real,
+confirms at a larger alpha (after at least three detections), since missing it costs a pass inside
+D_b and confirming clutter only a needless manoeuvre.
 
 Measurement: range and bearing relative to the vehicle's bow, taken from the own-ship pose at ping
 time, h(x) = (|p - p_own|, atan2(e - e_own, n - n_own) - psi_own). The heading's variance adds to the
@@ -77,6 +80,13 @@ class TrackerParams:
     # sooner and doubles the false contacts per hour (ukwial bench tracking, ukwial campaign).
     false_track_probability: float = 1e-2
     missed_track_probability: float = 0.01  # beta: a real contact's tentative track dropped
+    # A tentative track that, if real, would pass inside the safe distance confirms on weaker evidence:
+    # at least threat_min_hits detections (so that its velocity is measured, not the prior's) and a
+    # score that passes Wald's threshold at this false-confirmation probability. Missing a real
+    # contact there costs a pass inside D_b; confirming clutter, a needless manoeuvre.
+    threat_false_track_probability: float = 0.2
+    threat_min_hits: int = 3
+    threat_sigma_k: float = 2.0  # "inside": predicted CPA minus k sigma below the safe distance
     confirm_m: int = 4  # m_of_n: 3 of 5 lets clutter at one or two false echoes per scan form tracks
     confirm_n: int = 5
     delete_misses: int = 6  # P(6 misses in a row) at P_d = 0.8 is 6e-5; 4 lost tracks in the benchmark
@@ -100,10 +110,18 @@ class TrackerParams:
             raise ValueError("design_p_detect in (0, 1) and clutter_density_per_m_rad positive")
         if not (0 < self.false_track_probability < 0.5 and 0 < self.missed_track_probability < 0.5):
             raise ValueError("false and missed track probabilities in (0, 0.5)")
+        if not self.false_track_probability <= self.threat_false_track_probability < 0.5:
+            raise ValueError("threat_false_track_probability in [false_track_probability, 0.5)")
+        if self.threat_min_hits < 2 or self.threat_sigma_k < 0:
+            raise ValueError("threat_min_hits at least 2 (a velocity), threat_sigma_k not negative")
 
     @property
     def confirm_score(self) -> float:
         return math.log((1 - self.missed_track_probability) / self.false_track_probability)
+
+    @property
+    def threat_confirm_score(self) -> float:
+        return math.log((1 - self.missed_track_probability) / self.threat_false_track_probability)
 
     @property
     def drop_score(self) -> float:
@@ -387,6 +405,14 @@ class Tracker:
             x0, P0 = initial_state(det, self.params.initial_speed_sigma_mps)
             track.ekf.x, track.ekf.P = x0, P0
 
+    def _threatens(self, track: Track, own: np.ndarray, distance_m: float) -> bool:
+        """Enough evidence for a contact that, if real, passes inside ``distance_m`` of ``own``."""
+        p = self.params
+        if sum(track.hits) < p.threat_min_hits or track.score < p.threat_confirm_score:
+            return False
+        e = estimate(track, own)
+        return e.tcpa_s > 0 and e.cpa_m - p.threat_sigma_k * e.sigma["cpa_m"] < distance_m
+
     def initiate(self, det: Detection) -> Track:
         ekf = make_ukf() if self.params.filter == "ukf" else ExtendedKalmanFilter(dim_x=4, dim_z=2)
         x0, P0 = initial_state(det, self.params.initial_speed_sigma_mps)
@@ -396,14 +422,22 @@ class Tracker:
         return track
 
     def step(
-        self, t_s: float, detections: list[Detection], coverage: SectorCoverage | None = None
+        self,
+        t_s: float,
+        detections: list[Detection],
+        coverage: SectorCoverage | None = None,
+        own: np.ndarray | None = None,
+        threat_distance_m: float | None = None,
     ) -> list[Track]:
         """One scan (a sonar sweep) ending at ``t_s``. Detections keep their own ping times: the
         association predicts each track to each detection's time, each update happens at its
         detection's time, and then every track is predicted to ``t_s``. ``coverage`` says whether the
         sweep could have seen a track: a confirmed one outside the sonar's sector or range (a contact
         abeam after a turn) coasts without counting misses, until its covariance grows too large;
-        tentative tracks count every miss, so clutter still dies in two sweeps."""
+        tentative tracks count every miss, so clutter still dies in two sweeps. With ``own`` (the own
+        ship's n, e, vn, ve at ``t_s``) and ``threat_distance_m`` (the safe distance), a tentative
+        track whose predicted CPA comes inside that distance confirms on the weaker evidence of
+        ``threat_false_track_probability``."""
         p = self.params
         pairs = self.associate(detections, coverage, t_s)
         # A detection that gives a one-detection track its second point also starts a track of its
@@ -430,6 +464,8 @@ class Tracker:
                     t.confirmed = t.score >= p.confirm_score
                 else:
                     t.confirmed = sum(t.hits[-p.confirm_n :]) >= p.confirm_m
+            if not t.confirmed and own is not None and threat_distance_m is not None:
+                t.confirmed = self._threatens(t, own, threat_distance_m)
         keep = []
         for t in self.tracks:
             sigma = math.sqrt(max(t.cov[0, 0] + t.cov[1, 1], 0.0))

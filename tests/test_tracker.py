@@ -319,6 +319,29 @@ def test_a_confirmed_contact_outside_the_sector_coasts_to_the_longer_limit():
     assert sigma > p.max_position_sigma_m  # it outlived the in-coverage limit
 
 
+def test_a_track_that_would_pass_inside_the_safe_distance_confirms_on_weaker_evidence():
+    """10101 on the collision course scores between the threat threshold (alpha 0.2) and the normal
+    one (alpha 0.01) at its third detection: it confirms there when its CPA from the own ship, less
+    2 sigma, is inside the safe distance, and not when the own ship would pass far from it or is not
+    given. Two detections never do, whatever their score: their velocity is mostly the prior's."""
+    p = TrackerParams()
+
+    def run(pattern, own_velocity, distance_m=25.0):
+        tracker = Tracker(p)
+        for t, dets in crossing_scans(pattern):
+            own = None if own_velocity is None else np.array([t, 0.0, own_velocity, 0.0])
+            tracker.step(t, dets, None, own, distance_m)
+        return min(tracker.tracks, key=lambda tr: tr.track_id)
+
+    on_course = run("10101", 1.0)
+    assert p.threat_confirm_score <= on_course.score < p.confirm_score
+    assert on_course.confirmed
+    assert not run("10101", None).confirmed
+    assert not run("10101", 0.0).confirmed  # at a standstill: it would pass about 80 m ahead
+    pair = run("11", 1.0)
+    assert pair.score >= p.threat_confirm_score and not pair.confirmed
+
+
 def test_track_score_parameters_are_validated():
     with pytest.raises(ValueError):
         TrackerParams(confirmation="2-of-3").validate()
@@ -329,6 +352,11 @@ def test_track_score_parameters_are_validated():
     p = TrackerParams()
     assert p.confirm_score == pytest.approx(math.log(0.99 / 1e-2))
     assert p.drop_score == pytest.approx(math.log(0.01 / 0.99))
+    assert p.threat_confirm_score == pytest.approx(math.log(0.99 / 0.2))
+    with pytest.raises(ValueError):
+        TrackerParams(threat_false_track_probability=1e-3).validate()
+    with pytest.raises(ValueError):
+        TrackerParams(threat_min_hits=1).validate()
 
 
 @pytest.mark.parametrize(

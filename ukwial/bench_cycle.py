@@ -81,7 +81,8 @@ def measure(n: int, seconds: float, seed: int) -> dict[str, Any]:
                 )
             s0 = time.perf_counter()
             # As the autopilot runs it: with the sweep's coverage (the gate's P_in and the misses).
-            tracker.step(t, dets, SectorCoverage(me[0], me[1], 0.0, 0.0, math.radians(60.0), 120.0))
+            cover = SectorCoverage(me[0], me[1], 0.0, 0.0, math.radians(60.0), 120.0)
+            tracker.step(t, dets, cover, me, 25.0)
             sweep_ms.append((time.perf_counter() - s0) * 1e3)
         est = [estimate(tr, me, t, params.accel_noise_mps2) for tr in tracker.tracks if tr.confirmed]
         threats = [

@@ -132,8 +132,11 @@ def gospa(estimates: list[np.ndarray], truths: list[np.ndarray], c: float = 10.0
     return float((total + c**p / 2 * unassigned) ** (1 / p))
 
 
-def one_run(seed: int, sc: BenchScenario, params: TrackerParams | None = None) -> dict[str, Any]:
-    """Our tracker on one run; the truth-originated track is followed from its first detection."""
+def one_run(
+    seed: int, sc: BenchScenario, params: TrackerParams | None = None, threat_distance_m: float | None = None
+) -> dict[str, Any]:
+    """Our tracker on one run; the truth-originated track is followed from its first detection. With
+    ``threat_distance_m``, tracks that would pass that close to the own ship confirm sooner."""
     rng = np.random.default_rng(seed)
     path = trajectory(sc, rng)
     tracker = Tracker(params or TrackerParams())
@@ -148,7 +151,7 @@ def one_run(seed: int, sc: BenchScenario, params: TrackerParams | None = None) -
         d = detect(truth, own, t, sc, rng)
         seen = d is not None and rng.random() < sc.p_detect
         dets = ([d] if seen else []) + clutter(own, t, sc, rng)
-        confirmed = tracker.step(t, dets)
+        confirmed = tracker.step(t, dets, None, own if threat_distance_m else None, threat_distance_m)
         # The track that is the truth's: the confirmed one closest to it in NEES, inside a 99.9 % gate;
         # before any is confirmed, the closest tentative one (a fresh tentative track's wide velocity
         # covariance would otherwise win against a converged track after one outlying detection).
@@ -237,8 +240,14 @@ def bound(sc: BenchScenario, truth: list[np.ndarray]) -> list[np.ndarray]:
     return [kinematics_bound(c, x, o) ** 2 for c, x, o in zip(covs, truth, own, strict=True)]
 
 
-def evaluate(sc: BenchScenario, runs: int, seed0: int, params: TrackerParams | None = None) -> dict[str, Any]:
-    results = [one_run(seed0 + i, sc, params) for i in range(runs)]
+def evaluate(
+    sc: BenchScenario,
+    runs: int,
+    seed0: int,
+    params: TrackerParams | None = None,
+    threat_distance_m: float | None = None,
+) -> dict[str, Any]:
+    results = [one_run(seed0 + i, sc, params, threat_distance_m) for i in range(runs)]
     # The PCRLB is an expectation over trajectories: average the per-trajectory bounds.
     bounds = list(np.sqrt(np.mean([bound(sc, r["truth"]) for r in results], axis=0)))
     k0 = sc.converged_from
@@ -347,6 +356,9 @@ def run_tracking_bench(
     t0 = time.perf_counter()
     clean = evaluate(BenchScenario(), runs, seed)
     cluttered = evaluate(BenchScenario(p_detect=0.8, clutter_per_scan=2.0), runs, seed + 10_000)
+    # The same cluttered runs as the autopilot runs them: tracks that would pass inside a safe
+    # distance of 25 m confirm on weaker evidence. What that costs is the false contacts per hour.
+    threat = evaluate(BenchScenario(p_detect=0.8, clutter_per_scan=2.0), runs, seed + 10_000, None, 25.0)
     rng = np.random.default_rng(seed)
     timing: dict[str, dict[str, float | None]] = {"ours": {}, "stonesoup": {}}  # ours: the EKF
     from ukwial import bench_stonesoup
@@ -378,6 +390,9 @@ def run_tracking_bench(
         "crossing_track_swaps": swaps,
         "clean": clean,
         "cluttered": cluttered,
+        "cluttered_threat_confirmation_d_b_25": {
+            k: threat[k] for k in ("confirmation_latency_scans", "false_confirmed_tracks_per_hour")
+        },
         "wall_s": round(time.perf_counter() - t0, 1),
     }
     (out / "tracking.json").write_text(json.dumps(result, indent=1) + "\n")

@@ -186,7 +186,7 @@ def run_encounter(
         else:
             pending += _scan_slice(xs, own, t, dt, sonar, rng, centre)
             if t >= next_scan:
-                trk.step(t, pending, _coverage(own, sonar, centre))
+                trk.step(t, pending, _coverage(own, sonar, centre), me, avoidance.safe_distance_m)
                 pending = []
                 next_scan += sonar.period_s
                 wanted = core.sonar_centre_rad(own, sonar.steer, sonar.half_sector_rad, sonar.max_range_m)
