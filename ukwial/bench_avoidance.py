@@ -107,7 +107,7 @@ def _optimal(ref: Reference) -> tuple[dict[str, Any], EncounterResult, Any]:
     return row, ours, o
 
 
-def run_avoidance_bench(out: Path, seeds: int = 10, workers: int = 2) -> dict[str, Any]:
+def run_avoidance_bench(out: Path, seeds: int = 20, workers: int = 2) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     for ref in REFERENCES:
         sc = _scenario(ref)

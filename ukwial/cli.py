@@ -193,7 +193,7 @@ def parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("bench", help="benchmarks")
     b.add_argument("what", choices=["loop", "mavlink", "tracking", "covariance", "avoidance", "cycle"])
-    b.add_argument("--seeds", type=int, default=10, help="avoidance: tracker-in-the-loop runs per encounter")
+    b.add_argument("--seeds", type=int, default=20, help="avoidance: tracker-in-the-loop runs per encounter")
     b.add_argument("--workers", type=int, default=2, help="avoidance: worker processes")
     b.add_argument("--updates", type=int, default=1_000_000, help="covariance: random filter updates")
     b.add_argument("--runs", type=int, default=100, help="tracking: Monte Carlo runs")
