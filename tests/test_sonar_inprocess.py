@@ -2,6 +2,7 @@
 client and detector, the tracker, and AIS_VESSEL / COLLISION for ground stations."""
 
 import math
+from dataclasses import replace
 
 from autopilot.avoidance.constrain import AvoidanceParams
 from autopilot.config import AutopilotConfig
@@ -44,3 +45,34 @@ def test_p1_contact_confirmed_within_5_scans_and_converges():
     assert abs(course_err) < 3 * e.sigma["course_rad"]
     assert e.cpa_m < 15.0  # a collision course: the predicted CPA is small
     assert app.sonar.rejected.total() == 0
+
+
+def test_the_tracker_gets_the_own_ship_and_the_live_safe_distance_each_sweep():
+    """Threat confirmation needs the own ship's motion and D_b: the app passes the navigation
+    solution's position and velocity and the safe distance in force (a changed AVD_DB included)."""
+    config = AutopilotConfig(avoidance=AvoidanceParams(safe_distance_m=30.0))
+    loop = InProcessLoop(Scenario.load(packaged_scenario("p1")), config)
+    calls = []
+    step = loop.app.tracker.step
+
+    def recording(t_s, detections, coverage=None, own=None, threat_distance_m=None):
+        calls.append((t_s, own, threat_distance_m))
+        return step(t_s, detections, coverage, own, threat_distance_m)
+
+    loop.app.tracker.step = recording
+    try:
+        loop.start_auto()
+        loop.run_until(30.0)
+        before = len(calls)
+        core = loop.app.core
+        wider = replace(core.params.avoidance, safe_distance_m=40.0)
+        core.apply_params(replace(core.params, avoidance=wider))
+        loop.run_until(50.0)
+    finally:
+        loop.close()
+    assert before >= 3 and len(calls) - before >= 2
+    for k, (t_s, own, distance) in enumerate(calls):
+        assert own is not None and distance == (30.0 if k < before else 40.0)
+        truth = min(loop.truth, key=lambda s: abs(s["t_s"] - t_s))["own"]
+        assert math.hypot(own[0] - truth["north_m"], own[1] - truth["east_m"]) < 2.0
+    assert abs(calls[-1][1][2] - 1.0) < 0.1 and abs(calls[-1][1][3]) < 0.1  # north at 1 m/s
