@@ -151,7 +151,7 @@ def one_run(
         d = detect(truth, own, t, sc, rng)
         seen = d is not None and rng.random() < sc.p_detect
         dets = ([d] if seen else []) + clutter(own, t, sc, rng)
-        confirmed = tracker.step(t, dets, None, own if threat_distance_m else None, threat_distance_m)
+        confirmed = tracker.step(t, dets, None, own, threat_distance_m)
         # The track that is the truth's: the confirmed one closest to it in NEES, inside a 99.9 % gate;
         # before any is confirmed, the closest tentative one (a fresh tentative track's wide velocity
         # covariance would otherwise win against a converged track after one outlying detection).
@@ -355,10 +355,11 @@ def run_tracking_bench(
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     clean = evaluate(BenchScenario(), runs, seed)
-    cluttered = evaluate(BenchScenario(p_detect=0.8, clutter_per_scan=2.0), runs, seed + 10_000)
+    in_clutter = BenchScenario(p_detect=0.8, clutter_per_scan=2.0)
+    cluttered = evaluate(in_clutter, runs, seed + 10_000)
     # The same cluttered runs as the autopilot runs them: tracks that would pass inside a safe
     # distance of 25 m confirm on weaker evidence. What that costs is the false contacts per hour.
-    threat = evaluate(BenchScenario(p_detect=0.8, clutter_per_scan=2.0), runs, seed + 10_000, None, 25.0)
+    threat = evaluate(in_clutter, runs, seed + 10_000, None, 25.0)
     rng = np.random.default_rng(seed)
     timing: dict[str, dict[str, float | None]] = {"ours": {}, "stonesoup": {}}  # ours: the EKF
     from ukwial import bench_stonesoup
