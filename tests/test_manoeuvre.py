@@ -330,3 +330,36 @@ def test_a_new_contact_on_the_way_back_is_planned_for_at_once_on_time_loss_too()
             assert pr is not None and pr.side == "port" and math.isfinite(pr.time_loss_s)
             assert min(pr.cpa_m.values()) >= d_b and cmd.heading_rad < own.heading_rad
             assert set(av._threats) == {3, 11}
+
+
+def test_a_return_with_the_way_back_clear_goes_straight_back_across_a_forbidden_band():
+    """Campaign seed 740 at 225 s: returning on 114 deg, on the track already, with the goal's course
+    (000) admissible, but the courses 074-083 and 109-113 forbidden between the two (contacts 60-70
+    deg off, 94 and 105 m away). The rollout that chose the plan turns straight through them, as
+    holding one of those courses for seconds costs no D_b; the executor held to what it could reach
+    without crossing one and ran east beside the contacts for 400 s, never arriving."""
+    own = OwnMotion(32.0, 0.2, math.radians(114.0), 1.0, 0.0)
+    goal = (350.0, 0.0)
+    threats = [
+        Threat(Encounter(94.0, math.radians(64.0), 0.95, math.radians(122.0)), 41.3, 17),
+        Threat(Encounter(105.0, math.radians(48.0), 0.76, math.radians(91.0)), 24.4, 3),
+    ]
+    params = AvoidanceParams(safe_distance_m=20.5)
+    courses = np.radians(np.arange(0.0, 360.0, 0.25))
+    ok, _, _ = admissible(courses, 1.0, threats, params.horizon_s)
+    assert ok[0] and not ok[int(78 / 0.25)] and ok[int(100 / 0.25)]  # a band between held and goal
+    _, cpas, _ = rollout(own, goal, threats, params, Avoidance(params).limits, 1.0, 1.0, 1)
+    assert min(cpas[t.track_id] - t.d_b_m for t in threats) > 0  # the way straight back keeps them
+    av = Avoidance(params)
+    av.phase, av._side, av._speed, av._held = Phase.RETURN, 1, 1.0, math.radians(114.0)
+    av._goal, av._threats, av._planned_s = goal, (3, 17), 220.0
+    cmd = av.step(225.0, own, 0.0, 1.0, goal, 0.2, threats)
+    assert cmd.phase == Phase.TRACK and cmd.heading_rad == pytest.approx(0.0, abs=1e-9)
+    # Off the track, the same: the command is the goal's course, not the held side of the band.
+    av = Avoidance(params)
+    av.phase, av._side, av._speed, av._held = Phase.RETURN, 1, 1.0, math.radians(114.0)
+    av._goal, av._threats, av._planned_s = goal, (3, 17), 220.0
+    off = OwnMotion(32.0, 20.0, math.radians(114.0), 1.0, 0.0)
+    cmd = av.step(225.0, off, 0.0, 1.0, goal, 20.0, threats)
+    back = math.atan2(goal[1] - off.east_m, goal[0] - off.north_m)
+    assert cmd.phase == Phase.RETURN and cmd.heading_rad == pytest.approx(back, abs=math.radians(0.3))

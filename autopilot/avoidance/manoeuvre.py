@@ -607,7 +607,14 @@ class Avoidance:
                 self._held = own.heading_rad
                 return Command(0.0, own.heading_rad, None, self.phase, self._threats, self.prediction)
             return self._escape(own, goal_course, speed_mps, threats)
-        i = follow_boundary(ok, _index(courses, self._held, step), self._side)
+        clear = bool(ok_cruise[centre])
+        if self.phase == Phase.RETURN and clear:
+            # Straight back to the goal, as the rollout that chose the plan goes: held to the courses
+            # reachable without turning through a forbidden one, a return can run for minutes
+            # beside a contact whose circle lies between its course and the goal's.
+            i = centre
+        else:
+            i = follow_boundary(ok, _index(courses, self._held, step), self._side)
         assert i is not None
         self._escaping = False
         course = float(courses[i])
@@ -620,7 +627,6 @@ class Avoidance:
         # Passed: the range of every contact that started the manoeuvre opens, or the way back to the
         # track is admissible at cruise. The manoeuvre ends only on the track with that way clear, so
         # a slowed-down or stopped vehicle does not flap between plans.
-        clear = bool(ok_cruise[centre])
         if self.phase in (Phase.TURN, Phase.CLOSING) and (opening or clear):
             self._set_phase(Phase.RETURN, "contacts passed, back to the track")
         at_goal = math.hypot(self._goal[0] - own.north_m, self._goal[1] - own.east_m) < 3.0
