@@ -363,3 +363,35 @@ def test_a_return_with_the_way_back_clear_goes_straight_back_across_a_forbidden_
     cmd = av.step(225.0, off, 0.0, 1.0, goal, 20.0, threats)
     back = math.atan2(goal[1] - off.east_m, goal[0] - off.north_m)
     assert cmd.phase == Phase.RETURN and cmd.heading_rad == pytest.approx(back, abs=math.radians(0.3))
+
+
+def test_a_manoeuvre_predicted_to_lose_minutes_counts_as_one_that_never_ends():
+    """Campaign seed 803 at 200 s: the vehicle runs on 105 deg ahead of contact 10, which follows on
+    nearly the same course, faster (1.21 m/s). Going on (astern of contact 1, as configured) is
+    predicted to end, but after 584 s; passing the other way round ends in 62 s, every CPA above its
+    inflated circle. Counted as ending, the run went on for 250 s, the contact astern and out of the
+    sonar's sector, lost its track, and turned back into it (CPA 0.1 D_b)."""
+    own = OwnMotion(160.75, 64.55, 1.8384, 1.000, 0.0006)
+    threats = [
+        Threat(Encounter(93.82, -0.8013, 0.558, 0.5741), 32.03, 1),
+        Threat(Encounter(117.08, -1.4943, 0.913, -1.3458), 32.77, 2),
+        Threat(Encounter(80.36, -1.0448, 0.768, -2.4984), 32.74, 9),
+        Threat(Encounter(64.63, -0.9091, 1.209, 1.7354), 51.81, 10),
+    ]
+    goal = (350.0, 0.0)
+    for endless in (180.0, math.inf):  # the default, and the rule before
+        params = AvoidanceParams(safe_distance_m=25.90, endless_loss_s=endless)
+        av = Avoidance(params)
+        loss, _, _ = rollout(own, goal, threats, params, av.limits, 1.0, 1.0, 1)
+        assert 180.0 < loss < math.inf
+        av.phase, av._side, av._speed, av._held = Phase.CLOSING, 1, 1.0, 1.8403
+        av._goal, av._threats, av._planned_s = goal, (1, 2, 9, 10), 194.5
+        cmd = av.step(202.6, own, -1.4781, 1.0, goal, 64.55, threats)
+        replanned = any(e.startswith("Avoidance re-plan") for e in av.events)
+        assert replanned == (endless == 180.0)
+        if replanned:
+            pr = cmd.prediction
+            assert pr is not None and pr.time_loss_s < 180.0
+            assert all(pr.cpa_m[t.track_id] >= t.d_b_m for t in threats if t.track_id in pr.cpa_m)
+    with pytest.raises(ValueError):
+        AvoidanceParams(endless_loss_s=0.0).validate()

@@ -36,6 +36,11 @@ class AvoidanceParams:
     # During a manoeuvre the plan is made again this often from where the vehicle is, and taken when
     # it is safer than going on (0: never). About a sonar sweep: what the estimates change at.
     replan_s: float = 8.0
+    # A manoeuvre predicted to lose more than this is taken as one that does not end: fleeing ahead
+    # of a faster contact on its own course keeps every circle and loses minutes (campaign seed 803:
+    # 584 s predicted astern, 62 s ahead; it ran 250 s with the contact astern, out of the sonar's
+    # sector, lost its track and turned back into it). Such a plan yields to the other side.
+    endless_loss_s: float = 180.0
 
     def validate(self) -> None:
         if self.passing not in ("astern", "ahead", "fastest"):
@@ -44,6 +49,8 @@ class AvoidanceParams:
             raise ValueError("method must be constrained, paper, paper_lead, fixed30 or none")
         if self.margin_m < 0 or self.return_horizon_m < 0 or self.max_inflation < 0 or self.replan_s < 0:
             raise ValueError("margin_m, return_horizon_m, max_inflation and replan_s must not be negative")
+        if not self.endless_loss_s > 0:
+            raise ValueError("endless_loss_s must be positive")
         if self.safe_distance_m <= 0 or self.sigma_k < 0 or self.horizon_s <= 0:
             raise ValueError("safe distance and horizon positive, sigma_k not negative")
 

@@ -479,7 +479,8 @@ class Avoidance:
         p = self.params
         nominal = max(0.0, *(p.safe_distance_m - 0.5 - cpas[t.track_id] for t in threats))
         deficit = max(0.0, *(t.d_b_m - p.margin_m - 0.5 - cpas[t.track_id] for t in threats))
-        return (round(nominal, 1), not math.isfinite(loss), round(deficit, 1), min(loss, 1e6))
+        endless = not loss <= p.endless_loss_s  # inf and nan included
+        return (round(nominal, 1), endless, round(deficit, 1), min(loss, 1e6))
 
     def _replan(
         self,
