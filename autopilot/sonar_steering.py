@@ -4,8 +4,9 @@ A Ping360-class sonar sweeps a sector of +-60 deg in about 8 s. Avoidance turns 
 contact, and a sector fixed on the bow then loses the contacts that made it turn, and any other
 coming from that side: their tracks coast on a velocity from three or four detections while the
 return to the track heads back towards them. "watch" keeps the bow in the sector (where the vehicle
-is going) and turns the sector, as far as that allows, towards the confirmed contacts that close.
-"""
+is going) and turns the sector, as far as that allows, towards the confirmed contacts that close,
+then towards the leg's course (passed in AUTO by ``VehicleCore.sonar_centre_rad``): avoidance has
+turned the bow off it, and the contacts that threaten the track come from around it."""
 
 from __future__ import annotations
 
@@ -30,14 +31,30 @@ def watch_centre(
     bow_margin_rad: float = math.radians(5.0),
     contact_margin_rad: float = math.radians(8.0),
     step_rad: float = math.radians(1.0),
+    leg_rad: float | None = None,
+    leg_margin_rad: float = math.radians(50.0),
+    leg_weight: float = 0.5,
 ) -> float:
     """The sector's centre off the bow (radians, starboard positive) that keeps the bow inside the
     sector by ``bow_margin_rad`` and covers the most closing contacts within ``range_m`` by
-    ``contact_margin_rad`` (the bearing moves during a sweep); contacts drawing away count a quarter.
-    Of the centres that do equally well, the one nearest the bow."""
+    ``contact_margin_rad`` (the bearing moves during a sweep). Next to a closing contact, which
+    counts 1, the leg's course ``leg_rad`` (off the bow; None outside AUTO) counts ``leg_weight``
+    when it is ``leg_margin_rad`` inside the sector, and a contact drawing away a quarter. Of the
+    centres that do equally well, the one nearest the bow of those nearest the leg."""
     reach = half_sector_rad - bow_margin_rad
     if reach <= 0:
         return 0.0
+    n = int(reach / step_rad)
+    centres = np.arange(-n, n + 1) * step_rad
+    score = np.zeros(len(centres))
+    preferred = 0.0
+    if leg_rad is not None and math.isfinite(leg_rad):
+        leg = math.remainder(leg_rad, 2 * math.pi)
+        give = max(0.0, half_sector_rad - leg_margin_rad)
+        preferred = max(-reach, min(reach, max(leg - give, min(leg + give, 0.0))))
+        centres = np.append(centres, preferred)
+        score = np.append(score, 0.0)
+        score += leg_weight * (np.abs(centres - leg) <= give + 1e-9)
     bearings, weights = [], []
     for c in contacts:
         if not c.distance_m <= range_m:
@@ -47,12 +64,10 @@ def watch_centre(
             continue
         bearings.append(b)
         weights.append(1.0 if c.range_rate_mps < 0 else 0.25)
-    if not bearings:
-        return 0.0
-    n = int(reach / step_rad)
-    centres = np.arange(-n, n + 1) * step_rad
-    centres = centres[np.argsort(np.abs(centres), kind="stable")]  # nearest the bow first
-    b = np.array(bearings)[None, :]
-    inside = np.abs(b - centres[:, None]) <= half_sector_rad - contact_margin_rad
-    score = inside.astype(float) @ np.array(weights)
-    return float(centres[int(np.argmax(score))])
+    if bearings:
+        off = np.abs(np.array(bearings)[None, :] - centres[:, None])
+        inside = off <= half_sector_rad - contact_margin_rad
+        score += inside.astype(float) @ np.array(weights)
+    # Nearest the leg's preferred centre first (then the bow), so that argmax breaks ties towards it.
+    order = np.lexsort((np.abs(centres), np.abs(centres - preferred)))
+    return float(centres[order][int(np.argmax(score[order]))])

@@ -192,21 +192,25 @@ class VehicleCore:
         """Where the sonar's sector should look, off the bow. "track": along the leg being followed
         in AUTO (contacts that threaten the track come from there, whichever way avoidance has turned
         the bow), else dead ahead. "watch": the bow in the sector, turned towards the confirmed
-        contacts that close (``autopilot.sonar_steering``). "bow": dead ahead."""
+        contacts that close (``autopilot.sonar_steering``), and as far as they leave free towards
+        the leg in AUTO. "bow": dead ahead."""
         if steer == "bow":
             return 0.0
-        if steer == "watch":
-            return watch_centre(own.heading_rad, self.contacts, half_sector_rad, range_m)
         index = self.active_index
-        if index is None or self.guidance is None:
+        along: float | None = None
+        if index is not None and self.guidance is not None:
+            start = self.guidance.origin if index == 0 else self.guidance.points[index - 1]
+            goal = self.guidance.points[index]
+            course = math.atan2(goal[1] - start[1], goal[0] - start[0])
+            along = math.remainder(course - own.heading_rad, 2 * math.pi)
+        if steer == "watch":
+            return watch_centre(own.heading_rad, self.contacts, half_sector_rad, range_m, leg_rad=along)
+        if along is None:
             return 0.0
-        start = self.guidance.origin if index == 0 else self.guidance.points[index - 1]
-        goal = self.guidance.points[index]
-        course = math.atan2(goal[1] - start[1], goal[0] - start[0])
         # The bow stays inside the sector (5 deg in): turned far off the track by avoidance, the
         # vehicle must still see where it is going.
         reach = max(0.0, half_sector_rad - math.radians(5.0))
-        return max(-reach, min(reach, math.remainder(course - own.heading_rad, 2 * math.pi)))
+        return max(-reach, min(reach, along))
 
     # ---- events -------------------------------------------------------------------------------
     def _event(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:

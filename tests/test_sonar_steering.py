@@ -92,3 +92,50 @@ def test_the_core_steers_by_the_configured_rule():
     assert core.sonar_centre_rad(own(0.0), "track") == 0.0  # not in AUTO
     assert math.degrees(core.sonar_centre_rad(own(0.0), "watch")) == pytest.approx(-34.0, abs=1.5)
     assert SyntheticSonar(steer="watch").centre_rad(math.radians(-34.0)) == pytest.approx(math.radians(-34.0))
+
+
+def test_watch_looks_towards_the_leg_with_what_closing_contacts_leave_free():
+    half, rng = math.radians(60.0), 120.0
+    heading = math.radians(-40.0)  # avoidance has turned the bow 40 deg to port of the leg (000)
+    leg = math.radians(40.0)
+    # Nothing to watch: the centre nearest the bow that keeps the leg 50 deg inside the sector.
+    assert watch_centre(heading, [], half, rng, leg_rad=leg) == pytest.approx(math.radians(30.0))
+    assert watch_centre(heading, [], half, rng) == 0.0  # no leg (not in AUTO): the bow
+    # The leg beyond reach: as far towards it as keeps the bow 5 deg inside the sector.
+    far = watch_centre(heading, [], half, rng, leg_rad=math.radians(90.0))
+    assert far == pytest.approx(math.radians(55.0))
+    # The contact being avoided, 5 deg off the bow, is covered by every centre from -47 to +57 deg:
+    # of those, the leg's (the old rule took the bow's, 0, and lost the starboard side).
+    near_bow = [contact(-40.0 + 5.0)]
+    assert watch_centre(heading, near_bow, half, rng, leg_rad=leg) == pytest.approx(math.radians(30.0))
+    # A closing contact comes first: 50 deg to port of the bow keeps the sector on it, as near the
+    # leg as that allows.
+    c = watch_centre(heading, [contact(-40.0 - 50.0)], half, rng, leg_rad=leg)
+    assert c == pytest.approx(math.radians(2.0), abs=math.radians(1.5))
+    # The leg before a contact drawing away (campaign seed 565: a passed contact 93 deg to starboard
+    # drew the sector off a closing one, unseen, 42 deg to port of a bow 6 deg off the leg).
+    heading = math.radians(6.0)
+    passed = [contact(6.0 + 93.0, range_rate=0.5)]
+    assert watch_centre(heading, passed, half, rng) > math.radians(40.0)
+    assert watch_centre(heading, passed, half, rng, leg_rad=math.radians(-6.0)) == 0.0
+
+
+def test_the_core_watches_towards_the_leg_in_auto():
+    core = VehicleCore(CoreParams(), [(100.0, 0.0)])
+    core.step(own(-40.0), 0.0)
+    for msg in (
+        _command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1),
+        _command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, Mode.AUTO),
+    ):
+        assert core.handle(msg, 0.0)[0].result == mavlink.MAV_RESULT_ACCEPTED
+    # The bow turned 40 deg to port of the leg (000), the contact being avoided 5 deg off it: the
+    # sector turns towards the leg as far as keeps it 50 deg inside, 30 deg (the old rule: 0).
+    core.step(own(-40.0), 0.1)
+    core.contacts = [contact(-35.0)]
+    assert math.degrees(core.sonar_centre_rad(own(-40.0), "watch")) == pytest.approx(30.0, abs=1e-6)
+    # Turned 6 deg off the leg, the leg is well inside a sector on the bow: that stays where it was
+    # (campaign seed 313: the sector turned 6 deg to the leg lost a contact 55 deg to port).
+    assert core.sonar_centre_rad(own(-6.0), "watch") == pytest.approx(0.0, abs=1e-9)
+    # Nothing to watch: the same rule.
+    core.contacts = []
+    assert math.degrees(core.sonar_centre_rad(own(-40.0), "watch")) == pytest.approx(30.0, abs=1e-6)
