@@ -18,8 +18,9 @@ import numpy as np
 from estimation.tracker import ContactEstimate
 
 STEERING = ("bow", "track", "watch")
-# The default of [sonar] steer, and so of the campaign's and the benches' sonar. Campaign seeds
-# 0-399 (with the re-plan): runs below 0.9 D_b watch 13, bow 18; time loss p90 39.5 against 50.3 s.
+# The default of [sonar] steer, and so of the campaign's and the benches' sonar. `ukwial campaign
+# --runs 1000` (--steer watch / bow, 2d0c25a): runs below 0.9 D_b 11 against 33; time loss p90 32.5
+# against 44.9 s.
 DEFAULT_STEERING = "watch"
 
 
