@@ -1,4 +1,4 @@
-"""Multi-contact tracking from range-bearing detections: one filterpy EKF per contact.
+"""Multi-contact tracking from range-bearing detections: one filterpy EKF (or an IMM of two) per contact.
 
 Roles as in Stone Soup, composed in :meth:`Tracker.step`: predict (nearly-constant velocity,
 earth-fixed north/east), associate (chi-square gate, global nearest neighbour by
@@ -22,9 +22,14 @@ Measurement: range and bearing relative to the vehicle's bow, taken from the own
 time, h(x) = (|p - p_own|, atan2(e - e_own, n - n_own) - psi_own). The heading's variance adds to the
 bearing's, since a heading error rotates every bearing alike.
 
-Why an EKF rather than a UKF: range-bearing at tens of metres with a 1-3 deg beam is mildly non-linear,
-the EKF reaches the Cramer-Rao bound there (``ukwial bench tracking``), and it costs a fraction of the
-UKF's sigma-point updates per scan.
+Why an IMM: the campaign's manoeuvring contacts turn 20-45 deg at once. One nearly-constant-velocity
+filter, sure of the old velocity after a straight run, gates the next detections out and the contact
+restarts as a new track, late (``ukwial bench tracking``, ``manoeuvring_contact``: lost after the turn
+in 9 % of runs, 2.5 % with the IMM). A second, manoeuvring mode keeps a gate wide enough to take them.
+
+Why EKF modes rather than UKF ones: range-bearing at tens of metres with a 1-3 deg beam is mildly
+non-linear, the EKF reaches the Cramer-Rao bound there (``ukwial bench tracking``), and it costs a
+fraction of the UKF's sigma-point updates per scan.
 """
 
 from __future__ import annotations
@@ -33,8 +38,9 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
+from filterpy.kalman import ExtendedKalmanFilter, IMMEstimator, MerweScaledSigmaPoints, UnscentedKalmanFilter
 from scipy.optimize import linear_sum_assignment
+from scipy.special import logsumexp
 from scipy.stats import chi2
 
 from estimation.coverage import SectorCoverage
@@ -68,7 +74,21 @@ class TrackerParams:
     # gate over false echoes and scores a contact's early detections low, so it confirms later.
     initial_speed_sigma_mps: float = 1.0
     max_speed_mps: float = 2.0  # of any contact worth tracking underwater (the two-point speed gate)
-    filter: str = "ekf"  # or "ukf" (filterpy's UnscentedKalmanFilter, Merwe sigma points)
+    # "imm": filterpy's IMMEstimator over two EKF modes, this nearly-constant velocity and a
+    # manoeuvring one of higher acceleration noise, so a contact that changes course is followed
+    # within a sweep or two instead of leaving the gate of a filter sure of its old velocity; "ekf"
+    # (the single nearly-constant-velocity filter) or "ukf" (filterpy's UnscentedKalmanFilter, Merwe
+    # sigma points) otherwise.
+    filter: str = "ekf"
+    # 0.2 m/s^2 per sqrt(Hz) gives 0.57 m/s of velocity sigma per axis over an 8 s sweep: a 45 deg
+    # turn at 0.7 m/s. Mode changes per scan: straight to manoeuvring, and back. The onset trades
+    # turns followed against the width of every track (CPA sigma, so D_b's inflation and time lost).
+    # 1000-run campaigns (runs below 0.9 D_b; time loss p90): single EKF 11, 32.5 s (4 of them
+    # manoeuvring contacts); onset 0.002: 12, 34.3 s; 0.01: 9, 40.3 s (none manoeuvring); 0.05: 24,
+    # 49.5 s. At 0.002 a 44 deg turn at 0.8 m/s is lost in 9 of 20 runs, at 0.01 in 1 (tests).
+    manoeuvre_accel_noise_mps2: float = 0.2
+    manoeuvre_onset_probability: float = 0.01
+    manoeuvre_end_probability: float = 0.25
     gate_probability: float = 0.999
     confirmation: str = "score"  # or "m_of_n"
     # Track score: the detection probability and false-echo density the test assumes (a sonar with
@@ -100,8 +120,12 @@ class TrackerParams:
     def validate(self) -> None:
         if not 0 < self.gate_probability < 1 or self.confirm_m > self.confirm_n:
             raise ValueError("gate probability in (0, 1) and confirm_m <= confirm_n")
-        if self.filter not in ("ekf", "ukf"):
-            raise ValueError("filter must be ekf or ukf")
+        if self.filter not in ("ekf", "ukf", "imm"):
+            raise ValueError("filter must be ekf, ukf or imm")
+        if not self.manoeuvre_accel_noise_mps2 > self.accel_noise_mps2:
+            raise ValueError("manoeuvre_accel_noise_mps2 must be above accel_noise_mps2")
+        if not (0 < self.manoeuvre_onset_probability < 1 and 0 < self.manoeuvre_end_probability < 1):
+            raise ValueError("manoeuvre onset and end probabilities in (0, 1)")
         if self.max_coast_sigma_m < self.max_position_sigma_m:
             raise ValueError("max_coast_sigma_m must not be below max_position_sigma_m")
         if self.confirmation not in ("score", "m_of_n"):
@@ -192,6 +216,104 @@ def make_ukf() -> UnscentedKalmanFilter:
     )
 
 
+class ModeFilter(ExtendedKalmanFilter):
+    """One IMM mode: filterpy's EKF with its acceleration noise and the detection it is updated on.
+    filterpy's ``IMMEstimator.update(z)`` calls each mode's ``update(z)`` alone, while the range-bearing
+    EKF needs the detection's own-ship pose for h(x), its Jacobian and R: the IMM binds it here first."""
+
+    def __init__(self, accel_noise_mps2: float) -> None:
+        super().__init__(dim_x=4, dim_z=2)
+        self.accel_noise_mps2 = accel_noise_mps2
+        self.detection: Detection | None = None
+
+    def update(self, z: np.ndarray) -> None:  # type: ignore[override]
+        det = self.detection
+        if det is None:
+            raise ValueError("mode filter updated without its detection")
+        super().update(z, jacobian, measure, R=noise(det), args=(det,), hx_args=(det,), residual=residual)
+
+    def predict(self, u: np.ndarray | None = None) -> None:
+        # IMMEstimator.predict passes u=None, which the EKF's B u (B empty, u = 0 by default) rejects.
+        super().predict()
+
+
+class ManoeuvreIMM(IMMEstimator):
+    """filterpy's IMMEstimator over :class:`ModeFilter` modes, for asynchronous sweeps.
+
+    filterpy mixes on every ``predict``; a track here is predicted to each detection's ping time and
+    again to the sweep's end, so the Markov step (mixing) is taken on the first prediction of a scan
+    only (``begin_scan``) and later ones just propagate the modes. On a scan without a detection the
+    mode probabilities become the predicted ones (``miss``), which filterpy's update would have done.
+    """
+
+    def __init__(self, x0: np.ndarray, P0: np.ndarray, params: TrackerParams) -> None:
+        filters = []
+        for q in (params.accel_noise_mps2, params.manoeuvre_accel_noise_mps2):
+            f = ModeFilter(q)
+            f.x, f.P = x0.copy(), P0.copy()
+            filters.append(f)
+        onset, end = params.manoeuvre_onset_probability, params.manoeuvre_end_probability
+        M = np.array([[1 - onset, onset], [end, 1 - end]])
+        # Born in the stationary mode probabilities of M.
+        super().__init__(filters, np.array([end, onset]), M)
+        self.mix_pending = False
+        self.log_likelihood = 0.0
+
+    def begin_scan(self) -> None:
+        self.mix_pending = True
+
+    def predict_dt(self, dt: float) -> None:
+        for f in self.filters:
+            f.F, f.Q = transition(dt, f.accel_noise_mps2)
+        if self.mix_pending:
+            self.mix_pending = False
+            self.predict()
+        else:
+            for f in self.filters:
+                f.predict()
+            self._compute_state_estimate()
+
+    def update_detection(self, z: np.ndarray, det: Detection) -> None:
+        """The update, and the log likelihood of ``det`` under the mode mixture (for the track score)."""
+        prior = np.maximum(self.cbar, 1e-300)
+        for f in self.filters:
+            f.detection = det
+        self.update(z)
+        ell = np.log(prior) + np.array([f.log_likelihood for f in self.filters])
+        self.log_likelihood = float(logsumexp(ell))
+
+    def miss(self) -> None:
+        self.mu = self.cbar.copy()
+        self._compute_mixing_probabilities()
+
+    def modes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Each mode as the association sees it, without changing anything: its predicted probability,
+        the state and covariance it starts this scan's prediction from (mixed, if the scan's mixing is
+        still to come), and its acceleration noise."""
+        qs = np.array([f.accel_noise_mps2 for f in self.filters])
+        if not self.mix_pending:
+            return (
+                self.cbar.copy(),
+                np.array([f.x for f in self.filters]),
+                np.array([f.P for f in self.filters]),
+                qs,
+            )
+        xs = np.einsum("ij,ik->jk", self.omega, np.array([f.x for f in self.filters]))
+        Ps = []
+        for j in range(self.N):
+            P = np.zeros((4, 4))
+            for i, f in enumerate(self.filters):
+                d = f.x - xs[j]
+                P += self.omega[i, j] * (f.P + np.outer(d, d))
+            Ps.append(P)
+        return self.cbar.copy(), xs, np.array(Ps), qs
+
+    def reset(self, x0: np.ndarray, P0: np.ndarray) -> None:
+        for f in self.filters:
+            f.x, f.P = x0.copy(), P0.copy()
+        self._compute_state_estimate()
+
+
 class CovarianceError(ArithmeticError):
     """A covariance that stopped being finite, symmetric and positive definite."""
 
@@ -210,7 +332,7 @@ def check_covariance(P: np.ndarray) -> np.ndarray:
 @dataclass
 class Track:
     track_id: int
-    ekf: ExtendedKalmanFilter | UnscentedKalmanFilter
+    ekf: ExtendedKalmanFilter | UnscentedKalmanFilter | ManoeuvreIMM
     stamp_s: float
     hits: list[bool] = field(default_factory=list)  # per scan since birth, newest last
     confirmed: bool = False
@@ -226,6 +348,12 @@ class Track:
     @property
     def cov(self) -> np.ndarray:
         return self.ekf.P
+
+    def set_state(self, x: np.ndarray, P: np.ndarray) -> None:
+        if isinstance(self.ekf, ManoeuvreIMM):
+            self.ekf.reset(x, P)
+        else:
+            self.ekf.x, self.ekf.P = x, P
 
     def quality(self) -> float:
         recent = self.hits[-10:]
@@ -258,7 +386,11 @@ class Tracker:
         if dt <= 0:
             return
         F, Q = transition(dt, self.params.accel_noise_mps2)
-        if isinstance(track.ekf, UnscentedKalmanFilter):
+        if isinstance(track.ekf, ManoeuvreIMM):
+            track.ekf.predict_dt(dt)
+            for f in track.ekf.filters:
+                f.P = check_covariance(f.P)
+        elif isinstance(track.ekf, UnscentedKalmanFilter):
             track.ekf.Q = Q
             track.ekf.predict(dt=dt)
         else:
@@ -288,21 +420,21 @@ class Tracker:
         r_var = np.array([d.range_sigma_m**2 for d in detections])
         b_var = np.array([d.bearing_sigma_rad**2 + d.heading_sigma_rad**2 for d in detections])
         stamps = np.array([d.stamp_s for d in detections])
-        q2 = self.params.accel_noise_mps2**2
         end = float(stamps.max()) if t_s is None else t_s
         X = np.array([t.x for t in self.tracks])  # (T, 4)
         P = np.array([t.cov for t in self.tracks])  # (T, 4, 4)
         born = np.array([t.stamp_s for t in self.tracks])
         one_hit = np.array([sum(t.hits) == 1 for t in self.tracks])
-        cross = (P[:, :2, 2:] + P[:, 2:, :2])[:, None]
+        q2 = np.full(len(self.tracks), self.params.accel_noise_mps2**2)
 
-        def position_block(dt: np.ndarray) -> np.ndarray:
+        def position_block(dt: np.ndarray, P: np.ndarray = P, q2: np.ndarray = q2) -> np.ndarray:
             """Each track's position covariance predicted dt ahead: dt (T, K) -> (T, K, 2, 2)."""
+            cross = (P[:, :2, 2:] + P[:, 2:, :2])[:, None]
             return (
                 P[:, None, :2, :2]
                 + dt[..., None, None] * cross
                 + (dt * dt)[..., None, None] * P[:, None, 2:, 2:]
-                + (q2 * dt**3 / 3)[..., None, None] * np.eye(2)
+                + (q2[:, None] * dt**3 / 3)[..., None, None] * np.eye(2)
             )
 
         outside = np.zeros(len(self.tracks))
@@ -313,33 +445,69 @@ class Tracker:
                 X[:, :2] + X[:, 2:] * ahead[:, None], position_block(ahead[:, None])[:, 0]
             )
             outside = -2.0 * np.log(np.maximum(p_in, 1e-12))
+        # An IMM track enters once per mode, with the state its mode starts the scan from and its
+        # predicted probability: the pair's likelihood is the mixture's, sum_j mu_j N(y; 0, S_j), and
+        # the gate is any mode's. On the combined covariance alone, a manoeuvre's first detections
+        # would fall outside a gate that the straight mode, 95 % of the mixture, keeps narrow.
+        rows, mX, mP, mq2, mw = [], [], [], [], []
+        for i, t in enumerate(self.tracks):
+            if isinstance(t.ekf, ManoeuvreIMM):
+                w, xs, Ps, qs = t.ekf.modes()
+                for k in range(len(w)):
+                    rows.append(i)
+                    mX.append(xs[k])
+                    mP.append(Ps[k])
+                    mq2.append(qs[k] ** 2)
+                    mw.append(w[k])
+            else:
+                rows.append(i)
+                mX.append(X[i])
+                mP.append(P[i])
+                mq2.append(q2[i])
+                mw.append(1.0)
+        row = np.array(rows)
+        RX, RP, Rq2 = np.array(mX), np.array(mP), np.array(mq2)
         # Each detection of a sweep has its own ping time: predict each track's position block to it.
-        dt = np.maximum(stamps[None, :] - born[:, None], 0.0)  # (T, M)
-        pn = X[:, 0:1] + X[:, 2:3] * dt
-        pe = X[:, 1:2] + X[:, 3:4] * dt
-        Ppp = position_block(dt)  # (T, M, 2, 2)
+        dt = np.maximum(stamps[None, :] - born[row][:, None], 0.0)  # (R, M)
+        pn = RX[:, 0:1] + RX[:, 2:3] * dt
+        pe = RX[:, 1:2] + RX[:, 3:4] * dt
+        Ppp = position_block(dt, RP, Rq2)  # (R, M, 2, 2)
         dn, de = pn - own[None, :, 0], pe - own[None, :, 1]
         r2 = np.maximum(dn * dn + de * de, 1e-9)
         r = np.sqrt(r2)
         y0 = z[None, :, 0] - r
         y1 = np.remainder(z[None, :, 1] - (np.arctan2(de, dn) - own[None, :, 2]) + np.pi, 2 * np.pi) - np.pi
-        h = np.stack([np.stack([dn / r, de / r], -1), np.stack([-de / r2, dn / r2], -1)], -2)  # (T, M, 2, 2)
+        h = np.stack([np.stack([dn / r, de / r], -1), np.stack([-de / r2, dn / r2], -1)], -2)  # (R, M, 2, 2)
         S = h @ Ppp @ np.swapaxes(h, -1, -2)
         S[..., 0, 0] += r_var[None]
         S[..., 1, 1] += b_var[None]
-        det = S[..., 0, 0] * S[..., 1, 1] - S[..., 0, 1] * S[..., 1, 0]
-        nis = (
+        det_r = S[..., 0, 0] * S[..., 1, 1] - S[..., 0, 1] * S[..., 1, 0]
+        nis_r = (
             S[..., 1, 1] * y0 * y0 - (S[..., 0, 1] + S[..., 1, 0]) * y0 * y1 + S[..., 0, 0] * y1 * y1
-        ) / det
+        ) / det_r
+        if len(row) == len(self.tracks):
+            nis, det = nis_r, det_r
+            ok = nis <= self.gate
+        else:
+            # -2 ln sum_j mu_j N_j, as "nis + ln det" of one equivalent Gaussian (det 1).
+            ell = np.log(np.maximum(np.array(mw), 1e-300))[:, None] - 0.5 * (nis_r + np.log(det_r))
+            nis = np.full((len(self.tracks), len(detections)), np.inf)
+            det = np.ones_like(nis)
+            ok = np.zeros_like(nis, dtype=bool)
+            for i in range(len(self.tracks)):
+                sel = row == i
+                nis[i] = -2.0 * logsumexp(ell[sel], axis=0)
+                ok[i] = (nis_r[sel] <= self.gate).any(axis=0)
         nis = nis + outside[:, None]
-        ok = nis <= self.gate
+        ok &= np.isfinite(nis)
         if one_hit.any():
             # A track born from one detection has no velocity yet: also bound the speed its second
             # detection implies, or a false echo's tentative track captures the real contact.
             bt = z[:, 1] + own[:, 2]
             zn, ze = own[:, 0] + z[:, 0] * np.cos(bt), own[:, 1] + z[:, 0] * np.sin(bt)
             spread = (P[:, 0, 0] + P[:, 1, 1])[:, None] + r_var[None]
-            reach = self.params.max_speed_mps * dt + 3.0 * np.sqrt(spread)
+            reach = self.params.max_speed_mps * np.maximum(stamps[None, :] - born[:, None], 0.0)
+            reach = reach + 3.0 * np.sqrt(spread)
             near = np.hypot(zn[None] - X[:, 0:1], ze[None] - X[:, 1:2]) <= reach
             ok &= near | ~one_hit[:, None]
         # A pair is taken only where the detection is likelier from the track than a false echo with
@@ -378,6 +546,21 @@ class Tracker:
 
     def update(self, track: Track, det: Detection) -> None:
         z = np.array([det.range_m, det.bearing_rad])
+        p = self.params
+        if isinstance(track.ekf, ManoeuvreIMM):
+            y, S = innovation(track, det)
+            track.last_nis = float(y @ np.linalg.solve(S, y))
+            track.ekf.update_detection(z, det)
+            track.score += math.log(p.design_p_detect / p.clutter_density_per_m_rad)
+            track.score += track.ekf.log_likelihood
+            try:
+                for f in track.ekf.filters:
+                    f.P = check_covariance(f.P)
+                track.ekf.P = check_covariance(track.ekf.P)
+            except CovarianceError:
+                self.covariance_resets += 1
+                track.set_state(*initial_state(det, p.initial_speed_sigma_mps))
+            return
         if isinstance(track.ekf, UnscentedKalmanFilter):
             # filterpy's UKF update is not in Joseph form and never symmetrises: check_covariance below.
             # The sigma points must be those of the current state (predict may have been a no-op).
@@ -390,7 +573,6 @@ class Tracker:
         # filterpy keeps the prior innovation and its covariance (and inverse) of the update it ran.
         y, S, SI = np.ravel(track.ekf.y), track.ekf.S, track.ekf.SI
         track.last_nis = float(y @ SI @ y)
-        p = self.params
         track.score += (
             math.log(p.design_p_detect / p.clutter_density_per_m_rad)
             - math.log(2 * math.pi)
@@ -402,8 +584,7 @@ class Tracker:
         except CovarianceError:
             # Keep the track but restart its uncertainty from this detection.
             self.covariance_resets += 1
-            x0, P0 = initial_state(det, self.params.initial_speed_sigma_mps)
-            track.ekf.x, track.ekf.P = x0, P0
+            track.set_state(*initial_state(det, self.params.initial_speed_sigma_mps))
 
     def _threatens(self, track: Track, own: np.ndarray, distance_m: float) -> bool:
         """Enough evidence for a contact that, if real, passes inside ``distance_m`` of ``own``."""
@@ -414,9 +595,13 @@ class Tracker:
         return e.tcpa_s > 0 and e.cpa_m - p.threat_sigma_k * e.sigma["cpa_m"] < distance_m
 
     def initiate(self, det: Detection) -> Track:
-        ekf = make_ukf() if self.params.filter == "ukf" else ExtendedKalmanFilter(dim_x=4, dim_z=2)
         x0, P0 = initial_state(det, self.params.initial_speed_sigma_mps)
-        ekf.x, ekf.P = x0, P0
+        ekf: ExtendedKalmanFilter | UnscentedKalmanFilter | ManoeuvreIMM
+        if self.params.filter == "imm":
+            ekf = ManoeuvreIMM(x0, P0, self.params)
+        else:
+            ekf = make_ukf() if self.params.filter == "ukf" else ExtendedKalmanFilter(dim_x=4, dim_z=2)
+            ekf.x, ekf.P = x0, P0
         track = Track(self.next_id, ekf, det.stamp_s, hits=[True])
         self.next_id += 1
         return track
@@ -439,6 +624,9 @@ class Tracker:
         track whose predicted CPA comes inside that distance confirms on the weaker evidence of
         ``threat_false_track_probability``."""
         p = self.params
+        for t in self.tracks:
+            if isinstance(t.ekf, ManoeuvreIMM):
+                t.ekf.begin_scan()
         pairs = self.associate(detections, coverage, t_s)
         # A detection that gives a one-detection track its second point also starts a track of its
         # own: with a single point the velocity is unknown, so a false echo's fresh track can take a
@@ -459,6 +647,8 @@ class Tracker:
                     t.misses += 1
                     t.score += math.log(1 - p.design_p_detect)
             self.predict(t, t_s)
+            if i not in pairs and isinstance(t.ekf, ManoeuvreIMM):
+                t.ekf.miss()  # after the scan's mixing, which used the probabilities before it
             if not t.confirmed:
                 if p.confirmation == "score":
                     t.confirmed = t.score >= p.confirm_score

@@ -126,8 +126,9 @@ def test_collision_course_contact_is_confirmed_fast_and_converges():
     assert abs(e.distance_m - true_k[0]) < 3 * e.sigma["distance_m"]
 
 
-def test_clutter_does_not_become_confirmed_tracks():
-    tracker = Tracker()
+@pytest.mark.parametrize("kind", ["ekf", "imm"])
+def test_clutter_does_not_become_confirmed_tracks(kind):
+    tracker = Tracker(TrackerParams(filter=kind))
     run = simulate(tracker, clutter=3, seed=4)
     assert all(len(c) == 1 for _, _, _, c in run[5:])
 
@@ -172,8 +173,9 @@ def test_ekf_and_ukf_agree_on_a_near_linear_case():
     assert np.allclose(np.sqrt(np.diag(Pe)), np.sqrt(np.diag(Pu)), rtol=0.02)
 
 
-def test_ukf_tracker_converges_on_the_collision_course():
-    tracker = Tracker(TrackerParams(filter="ukf"))
+@pytest.mark.parametrize("kind", ["ukf", "imm"])
+def test_ukf_and_imm_trackers_converge_on_the_collision_course(kind):
+    tracker = Tracker(TrackerParams(filter=kind))
     run = simulate(tracker)
     _, own, truth, confirmed = run[-1]
     (track,) = confirmed
@@ -216,7 +218,7 @@ def test_track_score_confirms_through_misses_where_4_of_5_never_does(pattern):
 
 
 def test_track_score_adds_the_log_likelihood_ratio_of_each_hit_and_miss():
-    p = TrackerParams()
+    p = TrackerParams(filter="ekf")
     scans = list(crossing_scans("1101"))
     tracker = Tracker(p)
     tracker.step(*scans[0])
@@ -410,7 +412,7 @@ def test_a_coasting_track_abeam_does_not_take_a_false_echo_inside_the_sector():
         tracker = Tracker(p)
         x = np.array([0.0, -40.0, 0.0, 0.0])  # abeam to port, 40 m
         track = tracker.initiate(det(40.0, -math.pi / 2))
-        track.ekf.x, track.ekf.P = x, np.diag([60.0, 60.0, 0.3, 0.3])
+        track.set_state(x, np.diag([60.0, 60.0, 0.3, 0.3]))
         track.confirmed, track.hits = True, [True] * 6
         tracker.tracks = [track]
         echo = det(38.0, math.radians(-59.0), t=1.0)
@@ -433,7 +435,7 @@ def test_a_track_with_a_wide_covariance_takes_an_echo_only_where_it_beats_a_fals
     for north, east in ((30.0, -30.0), (80.0, -15.0)):
         tracker = Tracker(p)
         track = tracker.initiate(det(90.0, 0.0))
-        track.ekf.x, track.ekf.P = np.array([90.0, 0.0, 0.3, -1.0]), np.diag([1600.0, 1600.0, 0.2, 0.2])
+        track.set_state(np.array([90.0, 0.0, 0.3, -1.0]), np.diag([1600.0, 1600.0, 0.2, 0.2]))
         track.confirmed, track.hits = True, [True] * 3
         tracker.tracks = [track]
         echo = det(math.hypot(north, east), math.atan2(east, north))
@@ -445,3 +447,121 @@ def test_a_track_with_a_wide_covariance_takes_an_echo_only_where_it_beats_a_fals
         tracker.step(0.0, [echo])
         results[north] = (ratio > 1.0, sum(track.hits))
     assert results == {30.0: (False, 3), 80.0: (True, 4)}
+
+
+def turning_contact_scans(seed, *, period=8.0, turn_s=80.0, courses=(142.0, 98.0), speed=0.8):
+    """Sweeps of a contact that turns 44 deg at ``turn_s`` (campaign seed 622's geometry, 56 m away
+    at the turn, there at 0.65 m/s), seen from a vehicle running 21 deg at 0.97 m/s; P_d = 1, no
+    clutter. At 0.8 m/s the single EKF loses it in 19 of 20 seeds, the IMM in one."""
+    rng = np.random.default_rng(seed)
+    a0, a1 = (math.radians(c) for c in courses)
+    start = np.array([167.0, -41.0])
+    turn_at = start + speed * turn_s * np.array([math.cos(a0), math.sin(a0)])
+    for k in range(20):
+        t = k * period
+        if t < turn_s:
+            pos = start + speed * t * np.array([math.cos(a0), math.sin(a0)])
+        else:
+            pos = turn_at + speed * (t - turn_s) * np.array([math.cos(a1), math.sin(a1)])
+        own = (0.9 * t, 0.35 * t, 0.0)
+        dn, de = pos[0] - own[0], pos[1] - own[1]
+        d = det(
+            math.hypot(dn, de) + rng.normal(0, 0.3), math.atan2(de, dn) + rng.normal(0, ONE_DEG), t=t, own=own
+        )
+        yield t, pos, d
+
+
+def follow_turning_contact(filter_kind, seed):
+    """(the contact's track was lost or replaced after confirmation, its worst position error)."""
+    tracker = Tracker(TrackerParams(filter=filter_kind))
+    ids, worst = set(), 0.0
+    for t, pos, d in turning_contact_scans(seed):
+        confirmed = tracker.step(t, [d])
+        if t > 40.0:
+            ids |= {c.track_id for c in confirmed}
+            if not confirmed:
+                return True, math.inf
+            worst = max(worst, min(math.hypot(*(c.x[:2] - pos)) for c in confirmed))
+    return len(ids) != 1, worst
+
+
+def test_imm_keeps_a_turning_contact_that_the_single_ekf_loses():
+    """A 44 deg turn: the nearly-constant-velocity EKF, sure of the old velocity, gates the next
+    detections out and the contact restarts as a new track; the IMM's manoeuvring mode takes them."""
+    ekf = [follow_turning_contact("ekf", s) for s in range(20)]
+    imm = [follow_turning_contact("imm", s) for s in range(20)]
+    assert sum(lost for lost, _ in ekf) >= 15  # 19 of 20: the case is one that needs the IMM
+    assert sum(lost for lost, _ in imm) <= 1  # 1 at the default onset probability, 9 at 0.002
+    assert max(worst for lost, worst in imm if not lost) < 5.0
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_imm_raises_its_manoeuvre_mode_on_the_turn_and_drops_it_after(seed):
+    tracker = Tracker(TrackerParams(filter="imm"))
+    mu = {}
+    for t, _, d in turning_contact_scans(seed):
+        tracker.step(t, [d])
+        (track,) = [tr for tr in tracker.tracks if sum(tr.hits) > 3] or [None]
+        if track is not None:
+            mu[t] = track.ekf.mu[1]
+    straight = max(m for t, m in mu.items() if 56.0 <= t < 80.0)
+    turning = max(m for t, m in mu.items() if 80.0 < t <= 104.0)
+    settled = max(m for t, m in mu.items() if t >= 128.0)
+    assert straight < 0.05 and turning > 0.3 and settled < 0.05
+
+
+def test_imm_track_score_adds_the_log_of_the_mode_mixture_likelihood():
+    """ln(P_d / lambda) + ln sum_j mu_j N(y_j; 0, S_j), the modes' predicted probabilities mu_j, each
+    mode's innovation from its own mixed and predicted state."""
+    p = TrackerParams(filter="imm")
+    scans = list(crossing_scans("11"))
+    tracker = Tracker(p)
+    tracker.step(*scans[0])
+    t1, (d1,) = scans[1]
+    probe = copy.deepcopy(tracker)
+    probe.tracks[0].ekf.begin_scan()
+    probe.predict(probe.tracks[0], d1.stamp_s)
+    imm = probe.tracks[0].ekf
+    z = np.array([d1.range_m, d1.bearing_rad])
+    terms = []
+    for mu, f in zip(imm.cbar, imm.filters, strict=True):
+        H = jacobian(f.x, d1)
+        S = H @ f.P @ H.T + np.diag([d1.range_sigma_m**2, d1.bearing_sigma_rad**2])
+        y = z - measure(f.x, d1)
+        y[1] = math.remainder(y[1], 2 * math.pi)
+        terms.append(
+            math.log(mu)
+            - math.log(2 * math.pi)
+            - 0.5 * math.log(np.linalg.det(S))
+            - 0.5 * y @ np.linalg.solve(S, y)
+        )
+    expected = math.log(p.design_p_detect / p.clutter_density_per_m_rad) + float(np.logaddexp(*terms))
+    tracker.step(t1, [d1])
+    track = next(t for t in tracker.tracks if t.track_id == 1)
+    assert track.score == pytest.approx(expected, rel=1e-9)
+
+
+def test_imm_score_is_the_mode_mixture_likelihood():
+    """With both modes equal (a fresh track, no prediction yet) the mixture's likelihood is each
+    mode's: the IMM track's score must add exactly what the single EKF's does."""
+    scores = {}
+    for kind in ("ekf", "imm"):
+        tracker = Tracker(TrackerParams(filter=kind))
+        track = tracker.initiate(det(60.0, 0.1))
+        tracker.update(track, det(60.4, 0.1 + 0.5 * ONE_DEG))
+        scores[kind] = track.score
+    assert scores["imm"] == pytest.approx(scores["ekf"], rel=1e-9)
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        {"manoeuvre_accel_noise_mps2": 0.01},
+        {"manoeuvre_onset_probability": 0.0},
+        {"manoeuvre_end_probability": 1.0},
+        {"filter": "imm2"},
+    ],
+)
+def test_imm_parameters_are_validated(change):
+    with pytest.raises(ValueError):
+        TrackerParams(**change).validate()

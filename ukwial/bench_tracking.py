@@ -365,14 +365,24 @@ def run_tracking_bench(
     from ukwial import bench_stonesoup
 
     ukf = TrackerParams(filter="ukf")
+    imm = TrackerParams(filter="imm")
     timing["ours_ukf"] = {}
+    timing["ours_imm"] = {}
     for n in contact_counts:
         scans = many_contacts(n, 20, rng)
         timing["ours"][str(n)] = round(time_ours(scans), 3)
         timing["ours_ukf"][str(n)] = round(time_ours(scans, ukf), 3)
+        timing["ours_imm"][str(n)] = round(time_ours(scans, imm), 3)
         timing["stonesoup"][str(n)] = bench_stonesoup.time_per_scan(scans)
-    # The filter choice: the UKF on the same clean runs, beside the EKF.
+    # The filter choice: the UKF and the IMM on the same clean runs, beside the EKF; the IMM also on
+    # the cluttered ones (false contacts) and, against the EKF, on a contact that turns.
     ukf_clean = evaluate(BenchScenario(), runs, seed, ukf)
+    imm_clean = evaluate(BenchScenario(), runs, seed, imm)
+    imm_cluttered = evaluate(in_clutter, runs, seed + 10_000, imm)
+    turning = {
+        kind: manoeuvring_contact(max(20, 2 * runs), seed + 30_000, TrackerParams(filter=kind))
+        for kind in ("ekf", "imm")
+    }
     versus = accuracy_against_stonesoup(runs, seed)
     swaps = crossing_swaps(max(10, runs // 2), seed + 20_000)
     result = {
@@ -387,6 +397,12 @@ def run_tracking_bench(
         "ms_per_scan": timing,
         "ukf_rmse_over_sqrt_pcrlb_clean": ukf_clean["rmse_over_sqrt_pcrlb"],
         "ukf_anees_in_band_fraction": ukf_clean["anees_in_band_fraction"],
+        "imm_rmse_over_sqrt_pcrlb_clean": imm_clean["rmse_over_sqrt_pcrlb"],
+        "imm_anees_in_band_fraction": imm_clean["anees_in_band_fraction"],
+        "imm_cluttered": {
+            k: imm_cluttered[k] for k in ("confirmation_latency_scans", "false_confirmed_tracks_per_hour")
+        },
+        "manoeuvring_contact": turning,
         "versus_stonesoup": versus,
         "crossing_track_swaps": swaps,
         "clean": clean,
@@ -408,6 +424,7 @@ def run_tracking_bench(
                     "anees_in_band_fraction",
                     "anis_in_band_fraction",
                     "ms_per_scan",
+                    "manoeuvring_contact",
                 )
             },
             indent=1,
@@ -473,6 +490,50 @@ def crossing_swaps(runs: int, seed: int, params: TrackerParams | None = None) ->
                     swaps += 1
                     owner[tr.track_id] = j
     return {"runs": runs, "swaps": swaps, "swaps_per_run": round(swaps / runs, 3)}
+
+
+def turning_contact(t: float, turn_s: float, turn_deg: float) -> np.ndarray:
+    """A contact closing from ahead at 0.8 m/s (start 150 m north, 40 m east, course 200 deg) that
+    turns by ``turn_deg`` at ``turn_s``, instantly, as the campaign's manoeuvring contacts do."""
+    before = contact_state(min(t, turn_s), start=(150.0, 40.0), course_deg=200.0, speed=0.8)
+    if t <= turn_s:
+        return before
+    return contact_state(t - turn_s, start=(before[0], before[1]), course_deg=200.0 + turn_deg, speed=0.8)
+
+
+def manoeuvring_contact(runs: int, seed: int, params: TrackerParams) -> dict[str, Any]:
+    """The turning contact swept every 8 s (the campaign's sonar), P_d 0.85, one false echo per scan,
+    turning 20-45 deg either way at 40-70 s. Per run: whether its track was lost after the turn (no
+    confirmed track within 10 m of it on a scan from two scans after the turn while it is inside the
+    sector, or a change of track), and the position errors of its track from the turn on."""
+    sc = BenchScenario(period_s=8.0, p_detect=0.85, clutter_per_scan=1.0, max_range_m=160.0)
+    lost, errors = 0, []
+    for i in range(runs):
+        rng = np.random.default_rng(seed + i)
+        turn_s = float(rng.uniform(40.0, 70.0))
+        turn_deg = float(rng.choice([-1.0, 1.0]) * rng.uniform(20.0, 45.0))
+        tracker = Tracker(params)
+        ids: set[int] = set()
+        gone = False
+        for k in range(16):
+            t = k * sc.period_s
+            own, truth = own_state(t), turning_contact(t, turn_s, turn_deg)
+            d = detect(truth, own, t, sc, rng)
+            dets = ([d] if d is not None and rng.random() < sc.p_detect else []) + clutter(own, t, sc, rng)
+            near = [tr for tr in tracker.step(t, dets) if math.hypot(*(tr.x[:2] - truth[:2])) < 10.0]
+            if t >= turn_s:
+                if near:
+                    ids.add(near[0].track_id)
+                    errors.append(math.hypot(*(near[0].x[:2] - truth[:2])))
+                elif t >= turn_s + 2 * sc.period_s and d is not None:
+                    gone = True  # inside the sector and range, and no track on it
+        lost += gone or len(ids) != 1
+    return {
+        "runs": runs,
+        "lost_after_turn_fraction": round(lost / runs, 3),
+        "position_rmse_after_turn_m": round(float(np.sqrt(np.mean(np.square(errors)))), 2),
+        "position_error_p90_after_turn_m": round(float(np.percentile(errors, 90)), 2),
+    }
 
 
 def accuracy_against_stonesoup(runs: int, seed: int) -> dict[str, Any]:
