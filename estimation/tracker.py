@@ -1,4 +1,4 @@
-"""Multi-contact tracking from range-bearing detections: one filterpy EKF (or an IMM of two) per contact.
+"""Multi-contact tracking from range-bearing detections: one filterpy IMM (two EKF modes) per contact.
 
 Roles as in Stone Soup, composed in :meth:`Tracker.step`: predict (nearly-constant velocity,
 earth-fixed north/east), associate (chi-square gate, global nearest neighbour by
@@ -79,7 +79,7 @@ class TrackerParams:
     # within a sweep or two instead of leaving the gate of a filter sure of its old velocity; "ekf"
     # (the single nearly-constant-velocity filter) or "ukf" (filterpy's UnscentedKalmanFilter, Merwe
     # sigma points) otherwise.
-    filter: str = "ekf"
+    filter: str = "imm"
     # 0.2 m/s^2 per sqrt(Hz) gives 0.57 m/s of velocity sigma per axis over an 8 s sweep: a 45 deg
     # turn at 0.7 m/s. Mode changes per scan: straight to manoeuvring, and back. The onset trades
     # turns followed against the width of every track (CPA sigma, so D_b's inflation and time lost).
