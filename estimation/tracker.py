@@ -35,6 +35,7 @@ fraction of the UKF's sigma-point updates per scan.
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -231,6 +232,12 @@ class ModeFilter(ExtendedKalmanFilter):
         if det is None:
             raise ValueError("mode filter updated without its detection")
         super().update(z, jacobian, measure, R=noise(det), args=(det,), hx_args=(det,), residual=residual)
+        # filterpy computes the likelihood lazily through scipy's multivariate_normal, which costs
+        # more than the whole update here; for the 2-D innovation it is closed-form from S and S^-1.
+        y = np.ravel(self.y)
+        det_s = max(float(self.S[0, 0] * self.S[1, 1] - self.S[0, 1] * self.S[1, 0]), 1e-300)
+        self._log_likelihood = -math.log(2 * math.pi) - 0.5 * math.log(det_s) - 0.5 * float(y @ self.SI @ y)
+        self._likelihood = max(math.exp(self._log_likelihood), sys.float_info.min)
 
     def predict(self, u: np.ndarray | None = None) -> None:
         # IMMEstimator.predict passes u=None, which the EKF's B u (B empty, u = 0 by default) rejects.
@@ -280,7 +287,7 @@ class ManoeuvreIMM(IMMEstimator):
             f.detection = det
         self.update(z)
         ell = np.log(prior) + np.array([f.log_likelihood for f in self.filters])
-        self.log_likelihood = float(logsumexp(ell))
+        self.log_likelihood = float(np.logaddexp.reduce(ell))
 
     def miss(self) -> None:
         self.mu = self.cbar.copy()
@@ -385,16 +392,14 @@ class Tracker:
         dt = t_s - track.stamp_s
         if dt <= 0:
             return
-        F, Q = transition(dt, self.params.accel_noise_mps2)
         if isinstance(track.ekf, ManoeuvreIMM):
+            # The modes are checked where they can break, in the update; a prediction adds Q to them.
             track.ekf.predict_dt(dt)
-            for f in track.ekf.filters:
-                f.P = check_covariance(f.P)
         elif isinstance(track.ekf, UnscentedKalmanFilter):
-            track.ekf.Q = Q
+            track.ekf.Q = transition(dt, self.params.accel_noise_mps2)[1]
             track.ekf.predict(dt=dt)
         else:
-            track.ekf.F, track.ekf.Q = F, Q
+            track.ekf.F, track.ekf.Q = transition(dt, self.params.accel_noise_mps2)
             track.ekf.predict()
         track.ekf.P = check_covariance(track.ekf.P)
         track.stamp_s = t_s
@@ -489,15 +494,15 @@ class Tracker:
             nis, det = nis_r, det_r
             ok = nis <= self.gate
         else:
-            # -2 ln sum_j mu_j N_j, as "nis + ln det" of one equivalent Gaussian (det 1).
+            # -2 ln sum_j mu_j N_j, as "nis + ln det" of one equivalent Gaussian (det 1). Every
+            # track of a tracker has the same filter, so the rows are K modes per track in order.
+            K = len(row) // len(self.tracks)
+            if K * len(self.tracks) != len(row):
+                raise RuntimeError("tracks of one tracker must share one filter kind")
             ell = np.log(np.maximum(np.array(mw), 1e-300))[:, None] - 0.5 * (nis_r + np.log(det_r))
-            nis = np.full((len(self.tracks), len(detections)), np.inf)
+            nis = -2.0 * logsumexp(ell.reshape(len(self.tracks), K, -1), axis=1)
             det = np.ones_like(nis)
-            ok = np.zeros_like(nis, dtype=bool)
-            for i in range(len(self.tracks)):
-                sel = row == i
-                nis[i] = -2.0 * logsumexp(ell[sel], axis=0)
-                ok[i] = (nis_r[sel] <= self.gate).any(axis=0)
+            ok = (nis_r <= self.gate).reshape(len(self.tracks), K, -1).any(axis=1)
         nis = nis + outside[:, None]
         ok &= np.isfinite(nis)
         if one_hit.any():
