@@ -17,7 +17,12 @@ def test_tracking_bench_smoke(tmp_path):
     assert set(saved["ms_per_scan"]["ours"]) == {"1", "3"}
     assert (tmp_path / "rmse_vs_pcrlb.png").stat().st_size > 1000
     assert result["clean"]["confirmation_latency_scans"]["never"] == 0
-    assert set(saved["ms_per_scan"]["ours_imm"]) == {"1", "3"}
+    assert saved["filter"] == "imm" and set(saved["other_filters"]) == {"ekf", "ukf"}
+    assert set(saved["ms_per_scan"]["ours_ekf"]) == {"1", "3"} and set(saved["ms_per_scan"]["ours_ukf"]) == {
+        "1",
+        "3",
+    }
+    assert 0.0 <= saved["other_filters"]["ekf"]["anees_in_band_fraction"] <= 1.0
     for kind in ("ekf", "imm"):
         turning = saved["manoeuvring_contact"][kind]
         assert turning["runs"] == 20 and 0.0 <= turning["lost_after_turn_fraction"] <= 1.0

@@ -361,24 +361,34 @@ def run_tracking_bench(
     # distance of 25 m confirm on weaker evidence. What that costs is the false contacts per hour.
     threat = evaluate(in_clutter, runs, seed + 10_000, None, 25.0)
     rng = np.random.default_rng(seed)
-    timing: dict[str, dict[str, float | None]] = {"ours": {}, "stonesoup": {}}  # ours: the EKF
+    # "ours": the default filter (the IMM); the others by name, "ours_ekf" and so on.
+    timing: dict[str, dict[str, float | None]] = {"ours": {}, "stonesoup": {}}
     from ukwial import bench_stonesoup
 
-    ukf = TrackerParams(filter="ukf")
-    imm = TrackerParams(filter="imm")
-    timing["ours_ukf"] = {}
-    timing["ours_imm"] = {}
+    others = {k: TrackerParams(filter=k) for k in ("ekf", "ukf", "imm") if k != TrackerParams().filter}
+    for k in others:
+        timing[f"ours_{k}"] = {}
     for n in contact_counts:
         scans = many_contacts(n, 20, rng)
         timing["ours"][str(n)] = round(time_ours(scans), 3)
-        timing["ours_ukf"][str(n)] = round(time_ours(scans, ukf), 3)
-        timing["ours_imm"][str(n)] = round(time_ours(scans, imm), 3)
+        for k, params in others.items():
+            timing[f"ours_{k}"][str(n)] = round(time_ours(scans, params), 3)
         timing["stonesoup"][str(n)] = bench_stonesoup.time_per_scan(scans)
-    # The filter choice: the UKF and the IMM on the same clean runs, beside the EKF; the IMM also on
-    # the cluttered ones (false contacts) and, against the EKF, on a contact that turns.
-    ukf_clean = evaluate(BenchScenario(), runs, seed, ukf)
-    imm_clean = evaluate(BenchScenario(), runs, seed, imm)
-    imm_cluttered = evaluate(in_clutter, runs, seed + 10_000, imm)
+    # The filter choice: the other filters on the same clean and cluttered runs (accuracy,
+    # consistency, false contacts), and the EKF against the IMM on a contact that turns.
+    alternatives = {}
+    for k, params in others.items():
+        alt_clean = evaluate(BenchScenario(), runs, seed, params)
+        alt_cluttered = evaluate(in_clutter, runs, seed + 10_000, params)
+        alternatives[k] = {
+            "rmse_over_sqrt_pcrlb_clean": alt_clean["rmse_over_sqrt_pcrlb"],
+            "anees_in_band_fraction": alt_clean["anees_in_band_fraction"],
+            "anis_in_band_fraction": alt_clean["anis_in_band_fraction"],
+            "cluttered": {
+                key: alt_cluttered[key]
+                for key in ("confirmation_latency_scans", "false_confirmed_tracks_per_hour")
+            },
+        }
     turning = {
         kind: manoeuvring_contact(max(20, 2 * runs), seed + 30_000, TrackerParams(filter=kind))
         for kind in ("ekf", "imm")
@@ -395,13 +405,8 @@ def run_tracking_bench(
         "anees_in_band_fraction": clean["anees_in_band_fraction"],
         "anis_in_band_fraction": clean["anis_in_band_fraction"],
         "ms_per_scan": timing,
-        "ukf_rmse_over_sqrt_pcrlb_clean": ukf_clean["rmse_over_sqrt_pcrlb"],
-        "ukf_anees_in_band_fraction": ukf_clean["anees_in_band_fraction"],
-        "imm_rmse_over_sqrt_pcrlb_clean": imm_clean["rmse_over_sqrt_pcrlb"],
-        "imm_anees_in_band_fraction": imm_clean["anees_in_band_fraction"],
-        "imm_cluttered": {
-            k: imm_cluttered[k] for k in ("confirmation_latency_scans", "false_confirmed_tracks_per_hour")
-        },
+        "filter": TrackerParams().filter,
+        "other_filters": alternatives,
         "manoeuvring_contact": turning,
         "versus_stonesoup": versus,
         "crossing_track_swaps": swaps,
