@@ -453,7 +453,7 @@ class Tracker:
         # An IMM track enters once per mode, with the state its mode starts the scan from and its
         # predicted probability: the pair's likelihood is the mixture's, sum_j mu_j N(y; 0, S_j), and
         # the gate is any mode's. On the combined covariance alone, a manoeuvre's first detections
-        # would fall outside a gate that the straight mode, 95 % of the mixture, keeps narrow.
+        # would fall outside a gate that the straight mode, nearly all of the mixture, keeps narrow.
         rows, mX, mP, mq2, mw = [], [], [], [], []
         for i, t in enumerate(self.tracks):
             if isinstance(t.ekf, ManoeuvreIMM):
