@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import json
 import math
+import re
 import statistics
 import subprocess
 import sys
@@ -130,7 +131,11 @@ def test_mavproxy_ground_station(stack_factory, tmp_path):
     assert "Detected vehicle 1:1" in out
     assert "Sent all 3 waypoints" in out and "TYPE_MISSION: ACCEPTED" in out
     assert "54.5201797" in out  # the first turn point, read back by `wp list`
-    assert "GLOBAL_POSITION_INT {" in out and "lat : 5452" in out and "ATTITUDE {" in out
+    assert "GLOBAL_POSITION_INT {" in out and "ATTITUDE {" in out
+    # At the origin, before it moves: within about 1 m of 54.52 N (a digit prefix "5452" failed on a
+    # dead-reckoned 545199999, 1 cm south of it).
+    lat = re.search(r"GLOBAL_POSITION_INT \{[^}]*lat : (-?\d+)", out)
+    assert lat is not None and abs(int(lat.group(1)) * 1e-7 - ORIGIN.lat_deg) < 1e-5
     assert "COMPONENT_ARM_DISARM: ACCEPTED" in out and "ARMED" in out
     assert "DO_SET_MODE: ACCEPTED" in out and "Mode AUTO" in out and "custom_mode : 3" in out
     assert "Reached turn point 2" in out
