@@ -205,6 +205,64 @@ def test_a_young_tracks_inflated_circle_does_not_send_the_vehicle_running_alongs
         assert held.phase in (Phase.TURN, Phase.CLOSING)
 
 
+def _mid_turn(held_deg: float, planned_s: float, track_id: int) -> Avoidance:
+    """A starboard manoeuvre under way for ``track_id`` (the state the tracked P2 runs were in)."""
+    av = Avoidance(AvoidanceParams(safe_distance_m=50.0))
+    av.phase, av._side, av._speed, av._goal = Phase.TURN, 1, 1.0, (400.0, 0.0)
+    av._held, av._threats, av._planned_s = math.radians(held_deg), (track_id,), planned_s
+    return av
+
+
+def test_a_turn_is_not_reversed_back_through_the_contact():
+    """Tracked P2, seed 12 of the bench, at 89.16 s: turning to starboard at the rate limit through
+    78.7 deg for 185 deg, a missed sweep has grown the circle (D_b 50 m inflated to 71.7 m, at 71 m
+    range), and the edge sought is now 267 deg. The short way there is to port, back through north
+    and the contact's bearing (43 deg), which passed at 43 m; going on to starboard keeps D_b."""
+    own = OwnMotion(86.906, 4.593, math.radians(78.66), 1.0, math.radians(10.0))
+    grown = Threat(Encounter(70.96, math.radians(43.26), 1.009, math.radians(-97.66)), 71.66, 11)
+    av = _mid_turn(-174.83, 89.0, 11)
+    cmd = av.step(89.16, own, math.radians(-37.4), 1.0, (400.0, 0.0), 4.59, [grown])
+    assert cmd.phase in (Phase.TURN, Phase.CLOSING) and cmd.heading_rad is not None
+    assert math.remainder(cmd.heading_rad - own.heading_rad, 2 * math.pi) > math.radians(90.0)
+    # Held once decided: the next cycle turns on to starboard too, without rolling out again.
+    turned = replace(own, heading_rad=own.heading_rad + math.radians(0.4))
+    again = av.step(89.2, turned, math.radians(-37.4), 1.0, (400.0, 0.0), 4.59, [grown])
+    assert math.remainder(again.heading_rad - turned.heading_rad, 2 * math.pi) > math.radians(90.0)
+
+
+def test_a_turn_is_reversed_when_the_short_way_is_the_safer():
+    """Tracked P2, seed 17, at 98.88 s: confirmed late (61 m), turning to starboard through 13.9 deg,
+    the edge sought has become 269 deg, alongside the contact. Round to starboard that is 254 deg of
+    turn; back to port it is 105, and the rollouts say port is the safer."""
+    own = OwnMotion(98.868, 0.149, math.radians(13.89), 1.0, math.radians(9.76))
+    late = Threat(Encounter(60.85, math.radians(45.75), 1.024, math.radians(-89.65)), 60.62, 8)
+    av = _mid_turn(-177.28, 97.2, 8)
+    cmd = av.step(98.88, own, math.radians(-1.42), 1.0, (400.0, 0.0), 0.15, [late])
+    assert cmd.heading_rad is not None
+    assert math.remainder(cmd.heading_rad - own.heading_rad, 2 * math.pi) < math.radians(-90.0)
+
+
+def test_a_rollout_can_go_on_turning_the_long_way_round():
+    """The rollout that weighs a reversal: ``way`` turns on that way while the course sought lies more
+    than a right angle the other way, then follows the circles' edge as before."""
+    own = OwnMotion(86.906, 4.593, math.radians(78.66), 1.0, math.radians(10.0))
+    grown = Threat(Encounter(70.96, math.radians(43.26), 1.009, math.radians(-97.66)), 71.96, 11)
+    args = (
+        own,
+        (400.0, 0.0),
+        [grown],
+        AvoidanceParams(safe_distance_m=50.0),
+        Avoidance().limits,
+        1.0,
+        1.0,
+        1,
+    )
+    back = rollout(*args, held_rad=math.radians(-174.83))
+    on = rollout(*args, way=1, held_rad=math.radians(-174.83))
+    assert on[1][11] > back[1][11] + 10.0  # round to starboard passes far wider
+    assert on[2] == pytest.approx(180.0, abs=3.0)  # to the half turn, then back to the track
+
+
 @pytest.mark.parametrize("replan_s", [8.0, 0.0])
 def test_a_manoeuvre_that_stops_ending_is_re_planned(replan_s):
     """Passing ahead of a contact first estimated slower than us (0.8 m/s); a sweep later it is

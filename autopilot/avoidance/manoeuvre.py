@@ -209,11 +209,16 @@ def rollout(
     dt_s: float = 1.0,
     max_s: float = 900.0,
     give_up_loss_s: float = math.inf,
+    way: int = 0,
+    held_rad: float | None = None,
 ) -> tuple[float, dict[int, float], float]:
     """Kinematic prediction of the constrained policy with a given side and manoeuvre speed: (time
     loss against running straight to ``goal`` at cruise, CPA per contact, largest heading change).
     Once even a straight run from where it has got to would lose more than ``give_up_loss_s`` (the
-    loss of a plan already found that keeps every D_b), it stops and returns an infinite loss."""
+    loss of a plan already found that keeps every D_b), it stops and returns an infinite loss.
+    ``way`` (+1 clockwise, -1): the turn under way goes on that way while the course sought lies more
+    than a right angle the other way (see ``Avoidance._turn_way``); 0, the short way throughout.
+    ``held_rad``: the course held by a manoeuvre under way, which the circles' edge is followed from."""
     step = math.radians(1.0)
     n, e, psi = own.north_m, own.east_m, own.heading_rad
     psi0 = psi
@@ -230,7 +235,7 @@ def rollout(
     ]
     cpa = {t.track_id: t.encounter.distance_m for t in threats}
     straight = math.hypot(goal[0] - n, goal[1] - e) / cruise_mps
-    held: float | None = None
+    held = held_rad
     speed = speed_mps
     turned = 0.0
     t = 0.0
@@ -272,7 +277,12 @@ def rollout(
             else:
                 target = float(courses[i])
             held = target
-        dpsi = max(-limits.yaw_rate_radps * dt_s, min(limits.yaw_rate_radps * dt_s, wrap(target - psi)))
+        turn = wrap(target - psi)
+        if way and way * turn < -math.pi / 2:
+            turn = way * math.pi
+        else:
+            way = 0
+        dpsi = max(-limits.yaw_rate_radps * dt_s, min(limits.yaw_rate_radps * dt_s, turn))
         psi = wrap(psi + dpsi)
         turned = max(turned, abs(wrap(psi - psi0)))
         n += speed * math.cos(psi) * dt_s
@@ -344,6 +354,7 @@ class Avoidance:
     _return_cross_sign: float = 0.0
     _focus: int = 0
     _escaping: bool = False
+    _way: int = 0  # the way a reversal of the turn was decided on (see _turn_way); 0 none
     # Given one, plans are submitted to it and the track course is held until the plan is ready.
     executor: Executor | None = None
     _pending: Future[tuple[int, float, Prediction] | None] | None = None
@@ -354,6 +365,7 @@ class Avoidance:
         self._pending = None  # a plan under way is for a situation that is gone
         self._replanning = None
         self._escaping = False
+        self._way = 0
         self.phase = Phase.TRACK
         self.prediction = None
         self._threats = ()
@@ -618,13 +630,13 @@ class Avoidance:
             i = follow_boundary(ok, _index(courses, self._held, step), self._side)
         assert i is not None
         self._escaping = False
-        course = float(courses[i])
-        self._held = course
+        held, self._held = self._held, float(courses[i])
+        course = self._turn_way(own, held, self._held, speed_mps, speed, threats)
         opening = all(
             _range_rate(t, own.heading_rad, own.speed_mps) > 0 for t in threats if t.track_id in self._threats
         )
-        if self.phase == Phase.TURN and abs(wrap(own.heading_rad - course)) < math.radians(3.0):
-            self._set_phase(Phase.CLOSING, f"parallel closing on course {math.degrees(course) % 360:.0f}")
+        if self.phase == Phase.TURN and abs(wrap(own.heading_rad - self._held)) < math.radians(3.0):
+            self._set_phase(Phase.CLOSING, f"parallel closing on course {math.degrees(self._held) % 360:.0f}")
         # Passed: the range of every contact that started the manoeuvre opens, or the way back to the
         # track is admissible at cruise. The manoeuvre ends only on the track with that way clear, so
         # a slowed-down or stopped vehicle does not flap between plans.
@@ -636,6 +648,42 @@ class Avoidance:
             self._set_phase(Phase.TRACK, "back on the track")
             return Command(speed_mps, desired_rad, None, Phase.TRACK)
         return Command(speed, course, None, self.phase, self._threats, self.prediction)
+
+    def _turn_way(
+        self,
+        own: OwnMotion,
+        held_rad: float,
+        course_rad: float,
+        cruise_mps: float,
+        speed_mps: float,
+        threats: list[Threat],
+    ) -> float:
+        """The heading to command for ``course_rad``, found from ``held_rad``. The course is found along
+        the circles' edge from the course held, not from the heading, and mid-turn the two part: a miss
+        or a new estimate can move the edge sought across the arc of forbidden courses, more than a
+        right angle behind the turn under way. The heading controller would reverse the turn the
+        short way. That can sweep the bow back through the contact (tracked P2, seed 12: turning to
+        starboard through 78 deg for 147, a missed sweep grew the circle past 147, the edge sought
+        became 267 deg, and the turn back to port through north passed at 43 m of 50), or be the
+        quicker way out (seed 17: from 15 deg, to port and alongside the contact on 269, where the
+        starboard way round is 254 deg). So both are rolled out from the course held, once per
+        reversal, and the safer taken (``_score``); a tie reverses, as the controller would."""
+        turn = wrap(course_rad - own.heading_rad)
+        r = own.yaw_rate_radps
+        if abs(turn) <= math.pi / 2 or r * turn >= 0 or abs(r) < 0.5 * self.limits.yaw_rate_radps:
+            self._way = 0
+            return course_rad
+        way = 1 if r > 0 else -1
+        if self._way == 0:
+            p = self.params
+            args = (own, self._goal, threats, p, self.limits, cruise_mps, speed_mps, self._side)
+            reverse = rollout(*args, held_rad=held_rad)
+            go_on = rollout(*args, way=way, held_rad=held_rad)
+            keep = self._score(go_on[0], go_on[1], threats) < self._score(reverse[0], reverse[1], threats)
+            self._way = way if keep else -way
+        if self._way == way:
+            return wrap(own.heading_rad + way * math.radians(170.0))
+        return course_rad
 
     def _maybe_replan(
         self, now_s: float, own: OwnMotion, speed_mps: float, threats: list[Threat], fresh: bool = False
