@@ -138,10 +138,11 @@ def test_encounter_over_vcan0(stack_factory, tmp_path, d_b):
     cpa = min(_distance(s) for s in truth)
     final = truth[-1]["own"]
     print(f"CPA {cpa:.1f} m (D_b {d_b}), turn point reached at {t_end:.0f} s, east {final['east_m']:.2f} m")
-    # P1 keeps D_b. P2 (D_b = 50 m) is held to 0.85 D_b: the contact is confirmed at 70-85 m and the
+    # P1 keeps D_b. P2 (D_b = 50 m) is held to 0.85 D_b: the contact is confirmed at 60-85 m and the
     # 2-sigma inflation of a young track leaves few courses that keep 50 m (bench avoidance, bus-free
-    # with the tracker: 19 of 20 P2 runs at or above D_b, seed 17 at 44.6 m after four misses in
-    # six sweeps; over vcan0 53.4-54.1 m in three runs).
+    # with the tracker, 8db7d8b: 18 of 20 P2 runs at or above D_b; seeds 11 and 17, confirmed at
+    # 61-63 m after misses, at 44.9 and 48.9 m, where no starboard turn begun then keeps 50 m; over
+    # vcan0 53.4-54.1 m in three runs).
     assert cpa >= (d_b if d_b <= 25.0 else 0.85 * d_b)
     assert reached.seq == 1
     assert abs(final["east_m"]) < 2.5  # back on the preset track (east = 0) at its end
