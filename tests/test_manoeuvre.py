@@ -224,10 +224,12 @@ def test_a_turn_is_not_reversed_back_through_the_contact():
     cmd = av.step(89.16, own, math.radians(-37.4), 1.0, (400.0, 0.0), 4.59, [grown])
     assert cmd.phase in (Phase.TURN, Phase.CLOSING) and cmd.heading_rad is not None
     assert math.remainder(cmd.heading_rad - own.heading_rad, 2 * math.pi) > math.radians(90.0)
-    # Held once decided: the next cycle turns on to starboard too, without rolling out again.
+    # Decided once per reversal: the next cycle turns on to starboard on the decision kept.
+    assert av._way == 1
     turned = replace(own, heading_rad=own.heading_rad + math.radians(0.4))
     again = av.step(89.2, turned, math.radians(-37.4), 1.0, (400.0, 0.0), 4.59, [grown])
     assert math.remainder(again.heading_rad - turned.heading_rad, 2 * math.pi) > math.radians(90.0)
+    assert av._way == 1
 
 
 def test_a_turn_is_reversed_when_the_short_way_is_the_safer():
