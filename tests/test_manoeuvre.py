@@ -265,6 +265,51 @@ def test_a_rollout_can_go_on_turning_the_long_way_round():
     assert on[2] == pytest.approx(180.0, abs=3.0)  # to the half turn, then back to the track
 
 
+def test_alongside_a_contact_as_fast_as_we_are_the_re_plan_turns_away_and_holds_until_clear():
+    """Campaign seed 429 at 81 s: a contact crossing from port at our speed (estimated 1.02 m/s on
+    099, at 54 m; its circle inflated to 52.4 m as it leaves the sonar's sector). The circles' edge
+    to starboard runs on 096 beside it, and never ends: it ran so for 180 s, until the track was
+    forgotten and the return crossed its path at 20 m of 26. The edge to port turns 179 deg and
+    loses minutes. Turning on to about 170 and holding it lets the contact draw ahead, and the way
+    back passes astern of it."""
+    goal = (350.0, 0.0)
+    own = OwnMotion(78.746, 4.589, 1.37268, 1.0, 0.17455)
+    seen = Threat(Encounter(53.931, -0.98634, 1.01528, 1.72899), 52.08, 10)
+    p = AvoidanceParams(safe_distance_m=26.04)
+    av = Avoidance(p)
+    av.phase, av._side, av._speed, av._goal = Phase.TURN, 1, 1.0, goal
+    av._held, av._threats, av._planned_s = 1.67642, (10,), 72.9
+    inflated = [replace(seen, d_b_m=seen.d_b_m + p.margin_m)]
+    edge = rollout(own, goal, inflated, p, av.limits, 1.0, 1.0, 1)
+    assert not edge[0] <= p.endless_loss_s  # going on along the edge never ends
+    desired = math.atan2(goal[1] - own.east_m, goal[0] - own.north_m)
+    cmd = av.step(81.0, own, desired, 1.0, goal, own.east_m, [seen])
+    pr = av.prediction
+    assert pr is not None and pr.hold_course_rad is not None
+    assert 150.0 < math.degrees(pr.hold_course_rad) < 190.0
+    assert pr.time_loss_s <= p.endless_loss_s and pr.cpa_m[10] >= seen.d_b_m
+    assert any("holds course" in e for e in av.events)
+    assert cmd.heading_rad is not None
+    assert math.remainder(cmd.heading_rad - pr.hold_course_rad, 2 * math.pi) == pytest.approx(0.0, abs=0.005)
+    # Held on the next cycles, not walked back to the circle's edge near 096.
+    on = replace(own, heading_rad=own.heading_rad + math.radians(10.0))
+    again = av.step(82.0, on, desired, 1.0, goal, own.east_m, [seen])
+    assert again.heading_rad == pytest.approx(cmd.heading_rad, abs=1e-6)
+
+
+def test_a_rollout_that_holds_a_course_keeps_it_until_the_way_back_is_clear():
+    """``hold``: the course held is kept while admissible, where the edge would walk back to the
+    goal's course; past the contact, straight to the goal."""
+    own = OwnMotion(0.0, 0.0, 0.0, 1.0, 0.0)
+    static = [Threat(Encounter(100.0, 0.0, 0.0, 0.0), 25.3, 1)]
+    args = (own, (400.0, 0.0), static, AvoidanceParams(), Avoidance().limits, 1.0, 1.0, 1)
+    edge = rollout(*args)
+    held = rollout(*args, held_rad=math.radians(60.0), hold=True)
+    assert edge[2] == pytest.approx(math.degrees(math.asin(25.3 / 100.0)), abs=2.0)
+    assert held[2] == pytest.approx(60.0, abs=1.0)
+    assert held[1][1] >= 25.3 - 0.5 and edge[0] < held[0] < math.inf
+
+
 @pytest.mark.parametrize("replan_s", [8.0, 0.0])
 def test_a_manoeuvre_that_stops_ending_is_re_planned(replan_s):
     """Passing ahead of a contact first estimated slower than us (0.8 m/s); a sweep later it is

@@ -69,6 +69,9 @@ def summary(
             "cpa_m": {str(k): round(v, 2) for k, v in predicted.cpa_m.items()},
             "heading_change_deg": predicted.heading_change_deg,
             "side": predicted.side,
+            "hold_course_deg": None
+            if predicted.hold_course_rad is None
+            else round(math.degrees(predicted.hold_course_rad) % 360, 1),
         },
     }
 

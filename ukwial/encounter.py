@@ -258,6 +258,9 @@ def run_encounter(
             "heading_change_deg": pred.heading_change_deg,
             "speed_mps": pred.speed_mps,
             "side": pred.side,
+            "hold_course_deg": None
+            if pred.hold_course_rad is None
+            else round(math.degrees(pred.hold_course_rad) % 360, 1),
         },
         float(cross),
         series if keep_series else {},

@@ -42,6 +42,10 @@ from autopilot.avoidance.geometry import advanced_bearings
 METHODS = ("constrained", "paper", "paper_lead", "fixed30", "none")
 
 
+# The courses tried by Avoidance._holds: every 15 deg around from the heading.
+HOLD_STEP = math.radians(15.0)
+
+
 def wrap(a: float) -> float:
     return math.atan2(math.sin(a), math.cos(a))
 
@@ -71,6 +75,9 @@ class Prediction:
     heading_change_deg: float
     speed_mps: float
     side: str  # starboard | port | none
+    # A manoeuvre that turns to this course and holds it until the way back is clear (see
+    # Avoidance._holds); None: the circles' edge is followed.
+    hold_course_rad: float | None = None
 
 
 @dataclass(frozen=True)
@@ -211,6 +218,7 @@ def rollout(
     give_up_loss_s: float = math.inf,
     way: int = 0,
     held_rad: float | None = None,
+    hold: bool = False,
 ) -> tuple[float, dict[int, float], float]:
     """Kinematic prediction of the constrained policy with a given side and manoeuvre speed: (time
     loss against running straight to ``goal`` at cruise, CPA per contact, largest heading change).
@@ -218,7 +226,9 @@ def rollout(
     loss of a plan already found that keeps every D_b), it stops and returns an infinite loss.
     ``way`` (+1 clockwise, -1): the turn under way goes on that way while the course sought lies more
     than a right angle the other way (see ``Avoidance._turn_way``); 0, the short way throughout.
-    ``held_rad``: the course held by a manoeuvre under way, which the circles' edge is followed from."""
+    ``held_rad``: the course held by a manoeuvre under way, which the circles' edge is followed from;
+    with ``hold``, that course is held itself while it is admissible (the first admissible one beyond
+    it on ``side`` when it is not), until the way to the goal is clear."""
     step = math.radians(1.0)
     n, e, psi = own.north_m, own.east_m, own.heading_rad
     psi0 = psi
@@ -261,7 +271,7 @@ def rollout(
         courses = _grid(goal_course, step)
         ok_cruise, _, _ = admissible(courses, cruise_mps, now, params.horizon_s)
         if held is not None and ok_cruise[len(courses) // 2]:
-            held, speed = None, cruise_mps  # clear: straight to the goal at cruise
+            held, speed, hold = None, cruise_mps, False  # clear: straight to the goal at cruise
         elif speed < cruise_mps and ok_cruise.any() and all(_range_rate(th, psi, speed) > 0 for th in now):
             speed = cruise_mps  # slowed for contacts that now draw away: on again, around them
         target = goal_course
@@ -270,7 +280,7 @@ def rollout(
             if held is None:
                 held = goal_course
             h = _index(courses, held, step)
-            i = follow_boundary(ok, h, side) if ok.any() else None
+            i = h if hold and ok[h] else follow_boundary(ok, h, side) if ok.any() else None
             if i is None:
                 speed = 0.0
                 target = psi
@@ -355,6 +365,7 @@ class Avoidance:
     _focus: int = 0
     _escaping: bool = False
     _way: int = 0  # the way a reversal of the turn was decided on (see _turn_way); 0 none
+    _hold: float | None = None  # the course a plan holds until the way back is clear (see _holds)
     # Given one, plans are submitted to it and the track course is held until the plan is ready.
     executor: Executor | None = None
     _pending: Future[tuple[int, float, Prediction] | None] | None = None
@@ -366,6 +377,7 @@ class Avoidance:
         self._replanning = None
         self._escaping = False
         self._way = 0
+        self._hold = None
         self.phase = Phase.TRACK
         self.prediction = None
         self._threats = ()
@@ -483,7 +495,60 @@ class Avoidance:
                 best = (score, side, s, Prediction(round(loss, 2), cpas, round(turned, 1), s, side_name))
         if best is None:
             return None
+        # Only for a plan short of the uninflated D_b or one that never ends. Tried wherever the
+        # inflated circles are not kept (a young track's, mostly), the holds turned away from more
+        # contacts: the sonar's sector lost them, and the return crossed their paths unseen (in
+        # `ukwial campaign --runs 1000`, seed 811 met its contact at 9 m of 31 so; time loss p99 went
+        # from 201 to 318 s).
+        if (best[0][0] > 0 or best[0][1]) and moving:
+            best = self._holds(own, goal, speed_mps, threats, best)
         return best[0], (best[1], best[2], best[3])
+
+    def _holds(
+        self,
+        own: OwnMotion,
+        goal: tuple[float, float],
+        speed_mps: float,
+        threats: list[Threat],
+        best: tuple[tuple[float, bool, float, float], int, float, Prediction],
+    ) -> tuple[tuple[float, bool, float, float], int, float, Prediction]:
+        """When following the circles' edge falls short (below D_b, or never ends): the manoeuvres that
+        turn to a course and hold it until the way back is clear, every ``HOLD_STEP`` around from the
+        heading, at cruise; the best of those and ``best``. The edge keeps the vehicle as near the goal's
+        course as the circles allow, and so alongside a contact as fast as we are for as long as it
+        is there (campaign seed 429: 180 s on 096 at 51 m, the contact astern out of the sonar's
+        sector, until its track was forgotten and the return crossed its path). Turning further away
+        lets it draw ahead and the return pass astern of it."""
+        p = self.params
+        step = math.radians(p.course_step_deg)
+        courses = _grid(own.heading_rad, step)
+        ok, _, _ = admissible(courses, speed_mps, threats, p.horizon_s)
+        for k in range(-round(math.pi / HOLD_STEP) + 1, round(math.pi / HOLD_STEP) + 1):
+            i = _index(courses, own.heading_rad + k * HOLD_STEP, step)
+            if not ok[i]:
+                continue
+            hold = float(courses[i])
+            side = 1 if k >= 0 else -1
+            bound = best[0][3] if best[0][:3] == (0.0, False, 0.0) else math.inf
+            loss, cpas, turned = rollout(
+                own,
+                goal,
+                threats,
+                p,
+                self.limits,
+                speed_mps,
+                speed_mps,
+                side,
+                give_up_loss_s=bound,
+                held_rad=hold,
+                hold=True,
+            )
+            score = self._score(loss, cpas, threats)
+            if score < best[0]:
+                name = "starboard" if wrap(hold - own.heading_rad) >= 0 else "port"
+                pr = Prediction(round(loss, 2), cpas, round(turned, 1), speed_mps, name, hold)
+                best = (score, side, speed_mps, pr)
+        return best
 
     def _score(
         self, loss: float, cpas: dict[int, float], threats: list[Threat]
@@ -499,7 +564,7 @@ class Avoidance:
         own: OwnMotion,
         speed_mps: float,
         goal: tuple[float, float],
-        going: tuple[int, float],
+        going: tuple[int, float, float | None],
         threats: list[Threat],
         returning: bool = False,
         fresh: bool = False,
@@ -508,7 +573,8 @@ class Avoidance:
         the side and speed chosen (less predicted shortfall below D_b, or a manoeuvre that ends where
         the present one runs alongside a contact for ever). Time loss alone never swaps a side: the
         estimates of a young track move, and flapping between sides is the worst of both. ``going``:
-        the (side, speed) under way; passed in, as the plan may run on a worker thread."""
+        the (side, speed, course held or None) under way; passed in, as the plan may run on a worker
+        thread."""
         goal_course = math.atan2(goal[1] - own.east_m, goal[0] - own.north_m)
         relevant: list[Threat] = []
         admissible(
@@ -520,8 +586,19 @@ class Avoidance:
         )
         if not relevant:
             return None
-        side, speed = going
-        loss, cpas, _ = rollout(own, goal, relevant, self.params, self.limits, speed_mps, speed, side)
+        side, speed, hold = going
+        loss, cpas, _ = rollout(
+            own,
+            goal,
+            relevant,
+            self.params,
+            self.limits,
+            speed_mps,
+            speed,
+            side,
+            held_rad=hold,
+            hold=hold is not None,
+        )
         going_on = self._score(loss, cpas, relevant)
         scored = self._scored_plan(own, goal_course, speed_mps, goal, threats)
         # In the return only a shortfall below D_b counts: running alongside a contact near the track's
@@ -567,15 +644,20 @@ class Avoidance:
                 self._goal, self._threats, self._held = goal, tuple(forbidding), desired_rad
                 # Out of the escape the manoeuvre goes on at cruise: a held speed of zero would leave a
                 # vehicle that stopped behind a slow contact waiting for ever.
-                self._side, self._speed = 1, speed_mps
+                self._side, self._speed, self._hold = 1, speed_mps, None
                 self._planned_s = now_s - p.replan_s  # out of the escape, a plan is sought at once
                 return self._escape(own, desired_rad, speed_mps, threats)
             self._side, self._speed, self.prediction = plan
             self._held, self._goal, self._threats = desired_rad, goal, tuple(forbidding)
+            self._hold = self.prediction.hold_course_rad
+            if self._hold is not None:
+                self._held = self._hold
             self._planned_s = now_s
             pr = self.prediction
             # STATUSTEXT carries 50 characters: the manoeuvre, then what it is predicted to give.
             self._set_phase(Phase.TURN, f"{pr.side} {pr.heading_change_deg:.0f} deg, {pr.speed_mps:.1f} m/s")
+            if self._hold is not None:
+                self.events.append(f"Avoidance holds course {math.degrees(self._hold) % 360:.0f} until clear")
             worst = min(
                 pr.cpa_m.items(), key=lambda kv: kv[1] - next(t.d_b_m for t in threats if t.track_id == kv[0])
             )
@@ -621,13 +703,16 @@ class Avoidance:
                 return Command(0.0, own.heading_rad, None, self.phase, self._threats, self.prediction)
             return self._escape(own, goal_course, speed_mps, threats)
         clear = bool(ok_cruise[centre])
+        if clear:
+            self._hold = None  # as the rollout: once the way back is clear, the edge again
         if self.phase == Phase.RETURN and clear:
             # Straight back to the goal, as the rollout that chose the plan goes: held to the courses
             # reachable without turning through a forbidden one, a return can run for minutes
             # beside a contact whose circle lies between its course and the goal's.
             i = centre
         else:
-            i = follow_boundary(ok, _index(courses, self._held, step), self._side)
+            h = _index(courses, self._held, step)
+            i = h if self._hold is not None and ok[h] else follow_boundary(ok, h, self._side)
         assert i is not None
         self._escaping = False
         held, self._held = self._held, float(courses[i])
@@ -677,8 +762,9 @@ class Avoidance:
         if self._way == 0:
             p = self.params
             args = (own, self._goal, threats, p, self.limits, cruise_mps, speed_mps, self._side)
-            reverse = rollout(*args, held_rad=held_rad)
-            go_on = rollout(*args, way=way, held_rad=held_rad)
+            hold = self._hold is not None
+            reverse = rollout(*args, held_rad=held_rad, hold=hold)
+            go_on = rollout(*args, way=way, held_rad=held_rad, hold=hold)
             keep = self._score(go_on[0], go_on[1], threats) < self._score(reverse[0], reverse[1], threats)
             self._way = way if keep else -way
         if self._way == way:
@@ -696,7 +782,7 @@ class Avoidance:
             if not (due or fresh):
                 return
             self._planned_s = now_s
-            going = (self._side, self._speed)
+            going = (self._side, self._speed, self._hold)
             returning = self.phase == Phase.RETURN
             if self.executor is not None:
                 self._replanning = self.executor.submit(
@@ -712,8 +798,11 @@ class Avoidance:
             return
         self._side, self._speed, self.prediction = plan
         # As a new plan starts: from the course back to the goal, the first admissible one on the
-        # side chosen (what the rollout that chose it does).
+        # side chosen (what the rollout that chose it does), or the course it holds.
+        self._hold = self.prediction.hold_course_rad
         self._held = math.atan2(self._goal[1] - own.east_m, self._goal[0] - own.north_m)
+        if self._hold is not None:
+            self._held = self._hold
         # The manoeuvre is passed when the contacts that shape the new plan draw away, as well.
         self._threats = tuple(
             dict.fromkeys(self._threats + tuple(self._threatened(self._held, speed_mps, threats)))
@@ -723,6 +812,8 @@ class Avoidance:
         self.events.append(
             f"Avoidance re-plan: {pr.side} {pr.heading_change_deg:.0f} deg, {pr.speed_mps:.1f} m/s"
         )
+        if self._hold is not None:
+            self.events.append(f"Avoidance holds course {math.degrees(self._hold) % 360:.0f} until clear")
 
     def _stopped_keeps_d_b(self, threats: list[Threat]) -> bool:
         """Whether, stopped, every contact's CPA stays at the uninflated D_b."""
