@@ -406,6 +406,36 @@ def test_a_return_is_not_re_planned_only_because_it_is_predicted_never_to_end():
     assert cmd.phase == Phase.RETURN
 
 
+def test_a_return_beside_a_contact_astern_that_keeps_pace_is_re_planned_on_never_ending():
+    """Campaign seed 243 at 227 s: on the way back, a contact at our speed (1.01 m/s on 114) is 43 m
+    off, abaft the port beam; following its circle's edge runs beside it on 112 and never ends. The
+    return went on so for 170 s, the contact out of the sonar's sector, until its track was
+    forgotten, and the way back crossed its path at 11 m of 24. A contact astern that keeps pace
+    makes "never ends" count in the return: the plan that ends (to port, behind it) is taken."""
+    d_b = 24.41
+    margin = AvoidanceParams().margin_m
+    own = OwnMotion(199.600, 34.098, 1.17948, 1.0, 0.17457)
+    seen = [
+        (114.831, -2.29781, 0.51519, -1.54802, 49.119, 4),
+        (115.282, -2.47178, 0.71283, -2.49510, 49.119, 24),
+        (52.451, -1.65506, 0.84263, -2.22111, 29.735, 35),
+        (42.740, -0.85191, 1.01436, 1.98673, 39.832, 47),
+    ]
+    threats = [Threat(Encounter(d, b, v, c), r - margin, i) for d, b, v, c, r, i in seen]
+    goal = (350.0, 0.0)
+    av = Avoidance(AvoidanceParams(safe_distance_m=d_b))
+    av.phase, av._side, av._speed, av._held = Phase.RETURN, 1, 1.0, 1.94626
+    av._goal, av._threats, av._planned_s = goal, (4, 24, 35, 47), 218.8
+    inflated = [replace(t, d_b_m=t.d_b_m + margin) for t in threats]
+    edge = rollout(own, goal, inflated, av.params, av.limits, 1.0, 1.0, 1)
+    assert not math.isfinite(edge[0]) and min(edge[1][i] for i in (4, 24, 35)) >= d_b
+    desired = math.atan2(goal[1] - own.east_m, goal[0] - own.north_m)
+    av.step(226.9, own, desired, 1.0, goal, own.east_m, threats)
+    assert any(e.startswith("Avoidance re-plan: port") for e in av.events)
+    pr = av.prediction
+    assert pr is not None and pr.time_loss_s <= av.params.endless_loss_s and pr.cpa_m[47] >= d_b
+
+
 def test_a_new_contact_on_the_way_back_is_planned_for_at_once_on_time_loss_too():
     """Campaign seed 579 at 146 s: returning from a starboard manoeuvre for contact 3, a second
     contact (11) is confirmed 90 m off the port bow, faster than us, and forbids the way back. Going

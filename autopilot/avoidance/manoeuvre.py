@@ -603,10 +603,19 @@ class Avoidance:
         scored = self._scored_plan(own, goal_course, speed_mps, goal, threats)
         # In the return only a shortfall below D_b counts: running alongside a contact near the track's
         # direction, which the rollout cannot see ending, costs little, and the estimates it rests on
-        # are old (the contact is often out of the sector by then).
+        # are old (the contact is often out of the sector by then). Unless one abaft the beam keeps
+        # pace: a return that runs on beside it does not see it again, its track is forgotten as it
+        # coasts, and the way back then crosses its path (campaign seed 243: 170 s on 112 beside a
+        # contact at our speed, astern, then back across it at 11 m of 24). Then a plan that ends
+        # is taken. One we draw away from (range opening by 0.1 m/s or more) is left behind.
         # For a new contact every key counts, time loss included: it is a new encounter, and going on
         # with the side under way is one candidate among the others.
-        keys = 4 if fresh else 1 if returning else 2
+        behind = any(
+            abs(wrap(t.encounter.bearing_rad - own.heading_rad)) > math.pi / 2
+            and _range_rate(t, own.heading_rad, own.speed_mps) < 0.1
+            for t in relevant
+        )
+        keys = 4 if fresh else (2 if behind else 1) if returning else 2
         if scored is None or scored[0][:keys] >= going_on[:keys]:
             return None
         return scored[1]
