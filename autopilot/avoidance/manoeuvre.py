@@ -656,17 +656,13 @@ class Avoidance:
                 self._side, self._speed, self._hold = 1, speed_mps, None
                 self._planned_s = now_s - p.replan_s  # out of the escape, a plan is sought at once
                 return self._escape(own, desired_rad, speed_mps, threats)
-            self._side, self._speed, self.prediction = plan
-            self._held, self._goal, self._threats = desired_rad, goal, tuple(forbidding)
-            self._hold = self.prediction.hold_course_rad
-            if self._hold is not None:
-                self._held = self._hold
+            self._take(plan, desired_rad)
+            self._goal, self._threats = goal, tuple(forbidding)
             self._planned_s = now_s
             pr = self.prediction
             # STATUSTEXT carries 50 characters: the manoeuvre, then what it is predicted to give.
             self._set_phase(Phase.TURN, f"{pr.side} {pr.heading_change_deg:.0f} deg, {pr.speed_mps:.1f} m/s")
-            if self._hold is not None:
-                self.events.append(f"Avoidance holds course {math.degrees(self._hold) % 360:.0f} until clear")
+            self._announce_hold()
             worst = min(
                 pr.cpa_m.items(), key=lambda kv: kv[1] - next(t.d_b_m for t in threats if t.track_id == kv[0])
             )
@@ -805,13 +801,9 @@ class Avoidance:
             return
         if plan is None:
             return
-        self._side, self._speed, self.prediction = plan
         # As a new plan starts: from the course back to the goal, the first admissible one on the
         # side chosen (what the rollout that chose it does), or the course it holds.
-        self._hold = self.prediction.hold_course_rad
-        self._held = math.atan2(self._goal[1] - own.east_m, self._goal[0] - own.north_m)
-        if self._hold is not None:
-            self._held = self._hold
+        self._take(plan, math.atan2(self._goal[1] - own.east_m, self._goal[0] - own.north_m))
         # The manoeuvre is passed when the contacts that shape the new plan draw away, as well.
         self._threats = tuple(
             dict.fromkeys(self._threats + tuple(self._threatened(self._held, speed_mps, threats)))
@@ -821,6 +813,16 @@ class Avoidance:
         self.events.append(
             f"Avoidance re-plan: {pr.side} {pr.heading_change_deg:.0f} deg, {pr.speed_mps:.1f} m/s"
         )
+        self._announce_hold()
+
+    def _take(self, plan: tuple[int, float, Prediction], edge_from_rad: float) -> None:
+        """The plan (side, speed, prediction) starts: the course it holds, or the circles' edge
+        followed from ``edge_from_rad``."""
+        self._side, self._speed, self.prediction = plan
+        self._hold = self.prediction.hold_course_rad
+        self._held = edge_from_rad if self._hold is None else self._hold
+
+    def _announce_hold(self) -> None:
         if self._hold is not None:
             self.events.append(f"Avoidance holds course {math.degrees(self._hold) % 360:.0f} until clear")
 
