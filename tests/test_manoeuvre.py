@@ -232,6 +232,18 @@ def test_a_turn_is_not_reversed_back_through_the_contact():
     assert av._way == 1
 
 
+def test_a_reversal_weighed_after_the_last_contact_is_gone_goes_back_the_short_way():
+    """The threat of a manoeuvre under way can be deleted while the bow swings the long way round
+    (heading 150, turning to starboard, the goal north): both ways are still rolled out, against no
+    contact at all, and the shorter way back wins. Until 2026-12 scoring them took max() of nothing
+    and raised: a 1000-run campaign with threats confirmed on two detections died of it."""
+    own = OwnMotion(86.906, 4.593, math.radians(150.0), 1.0, math.radians(10.0))
+    av = _mid_turn(-174.83, 89.0, 11)
+    cmd = av.step(89.16, own, math.radians(-37.4), 1.0, (400.0, 0.0), 4.59, [])
+    assert cmd.heading_rad is not None and av._way == -1
+    assert math.remainder(cmd.heading_rad - own.heading_rad, 2 * math.pi) < 0  # to port, back to north
+
+
 def test_a_turn_is_reversed_when_the_short_way_is_the_safer():
     """Tracked P2, seed 17, at 98.88 s: confirmed late (61 m), turning to starboard through 13.9 deg,
     the edge sought has become 269 deg, alongside the contact. Round to starboard that is 254 deg of

@@ -554,8 +554,9 @@ class Avoidance:
         self, loss: float, cpas: dict[int, float], threats: list[Threat]
     ) -> tuple[float, bool, float, float]:
         p = self.params
-        nominal = max(0.0, *(p.safe_distance_m - 0.5 - cpas[t.track_id] for t in threats))
-        deficit = max(0.0, *(t.d_b_m - p.margin_m - 0.5 - cpas[t.track_id] for t in threats))
+        # No threats left (the last one deleted mid-manoeuvre) is no shortfall, not an empty max().
+        nominal = max([0.0, *(p.safe_distance_m - 0.5 - cpas[t.track_id] for t in threats)])
+        deficit = max([0.0, *(t.d_b_m - p.margin_m - 0.5 - cpas[t.track_id] for t in threats)])
         endless = not loss <= p.endless_loss_s  # inf and nan included
         return (round(nominal, 1), endless, round(deficit, 1), min(loss, 1e6))
 
