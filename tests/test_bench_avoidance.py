@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from sitl.contacts import ContactSpec
-from ukwial.campaign import KINDS, draw, one, summarise, table
+from ukwial.campaign import KINDS, draw, one, one_recorded, summarise, table
 from ukwial.optimal import solve
 
 
@@ -55,3 +55,26 @@ def test_campaign_run_and_table():
     s = summarise([row, {**row, "seed": 2, "cpa_over_d_b": 0.5, "collision": True}])
     assert s["runs"] == 2 and s["collisions"] == 1 and s["fraction_cpa_below_d_b"] == 0.5
     assert "| collisions (CPA below the sum of radii) | 1 (target 0) |" in table(s)
+
+
+def test_a_run_that_raises_is_kept_as_a_failure_and_the_others_still_count():
+    bad = one_recorded((3, 351.0, "sideways"))  # an unknown sector steering raises in the run
+    assert bad["seed"] == 3 and bad["kind"] == draw(3)[0]
+    assert bad["error"].startswith("ValueError") and "sideways" in bad["error"]
+    good = {
+        "seed": 1,
+        "kind": "crossing_starboard",
+        "cpa_over_d_b": 1.1,
+        "collision": False,
+        "time_loss_s": 10.0,
+        "arrived": True,
+    }
+    s = summarise([good, bad])
+    assert s["runs"] == 2 and s["errors"] == [{"seed": 3, "error": bad["error"]}]
+    assert s["fraction_cpa_at_least_0_9_d_b"] == 0.5 and s["fraction_cpa_below_d_b"] == 0.5
+    assert s["not_arrived"] == 1 and s["collisions"] == 0 and s["min_cpa_over_d_b"] == 1.1
+    assert s["per_kind"][bad["kind"]]["errors"] == 1
+    text = table(s)
+    assert (
+        "| runs that raised (counted as failures) | 1 |" in text and "| raised: seed 3 | ValueError" in text
+    )

@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+import traceback
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
@@ -157,6 +158,21 @@ def one(job: tuple[int, float, str]) -> dict[str, Any]:
     }
 
 
+def one_recorded(job: tuple[int, float, str]) -> dict[str, Any]:
+    """``one``, with a run that raises kept as a row of its own (its seed and error) so that one bug
+    does not throw away the other runs' results; the summary counts it as a failure."""
+    try:
+        return one(job)
+    except Exception as e:  # any failure of one run is a result of the campaign, kept as a row
+        seed = job[0]
+        return {
+            "seed": seed,
+            "kind": draw(seed)[0],
+            "error": f"{type(e).__name__}: {e}",
+            "traceback": traceback.format_exc(limit=-3),
+        }
+
+
 def run_campaign(
     out: Path, runs: int = 1000, seed0: int = 0, workers: int = 2, steer: str = DEFAULT_STEERING
 ) -> dict[str, Any]:
@@ -169,7 +185,9 @@ def run_campaign(
     rows: list[dict[str, Any]] = []
     with ProcessPoolExecutor(workers) as pool:
         jobs = [(seed0 + i, nominal, steer) for i in range(runs)]
-        for row in tqdm(pool.map(one, jobs, chunksize=4), total=runs, desc="campaign", file=sys.stderr):
+        for row in tqdm(
+            pool.map(one_recorded, jobs, chunksize=4), total=runs, desc="campaign", file=sys.stderr
+        ):
             rows.append(row)
     summary = summarise(rows)
     summary["sonar_steer"] = steer
@@ -181,31 +199,43 @@ def run_campaign(
 
 
 def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """A run that raised (a row with ``error``) counts as a failure in every measure: below D_b,
+    below 0.8 D_b, not at 0.9 D_b, not arrived. It is not counted as a collision, which it may not
+    have been, but its seed is listed under ``errors``."""
     n = len(rows)
-    ratio = np.array([r["cpa_over_d_b"] for r in rows])
-    losses = np.array([r["time_loss_s"] for r in rows if r["time_loss_s"] is not None])
+    failed = [r for r in rows if "error" in r]
+    done = [r for r in rows if "error" not in r]
+    ratio = np.array([r["cpa_over_d_b"] for r in done])
+    losses = np.array([r["time_loss_s"] for r in done if r["time_loss_s"] is not None])
     per_kind: dict[str, Any] = {}
     for kind in KINDS:
-        sub = [r for r in rows if r["kind"] == kind]
-        if sub:
+        sub = [r for r in done if r["kind"] == kind]
+        errs = sum(r["kind"] == kind for r in failed)
+        if sub or errs:
             k = np.array([r["cpa_over_d_b"] for r in sub])
             kl = [r["time_loss_s"] for r in sub if r["time_loss_s"] is not None]
             per_kind[kind] = {
-                "runs": len(sub),
-                "below_d_b": int(np.sum(k < 1.0)),
-                "below_0_9_d_b": int(np.sum(k < 0.9)),
+                "runs": len(sub) + errs,
+                "errors": errs,
+                "below_d_b": int(np.sum(k < 1.0)) + errs,
+                "below_0_9_d_b": int(np.sum(k < 0.9)) + errs,
                 "collisions": sum(r["collision"] for r in sub),
-                "min_cpa_over_d_b": round(float(k.min()), 3),
+                "min_cpa_over_d_b": round(float(k.min()), 3) if len(k) else None,
                 "time_loss_s_median": round(float(np.median(kl)), 2) if kl else None,
             }
+
+    def fraction(count: int) -> float:
+        return round(count / n, 4) if n else 0.0
+
     return {
         "runs": n,
-        "fraction_cpa_below_d_b": round(float(np.mean(ratio < 1.0)), 4),
-        "fraction_cpa_below_0_8_d_b": round(float(np.mean(ratio < 0.8)), 4),
-        "fraction_cpa_at_least_0_9_d_b": round(float(np.mean(ratio >= 0.9)), 4),
-        "collisions": sum(r["collision"] for r in rows),
-        "not_arrived": sum(not r["arrived"] for r in rows),
-        "min_cpa_over_d_b": round(float(ratio.min()), 3),
+        "errors": [{"seed": r["seed"], "error": r["error"]} for r in failed],
+        "fraction_cpa_below_d_b": fraction(int(np.sum(ratio < 1.0)) + len(failed)),
+        "fraction_cpa_below_0_8_d_b": fraction(int(np.sum(ratio < 0.8)) + len(failed)),
+        "fraction_cpa_at_least_0_9_d_b": fraction(int(np.sum(ratio >= 0.9))),
+        "collisions": sum(r["collision"] for r in done),
+        "not_arrived": sum(not r["arrived"] for r in done) + len(failed),
+        "min_cpa_over_d_b": round(float(ratio.min()), 3) if len(ratio) else None,
         "time_loss_s": {
             q: round(float(np.percentile(losses, p)), 2)
             for q, p in (("p10", 10), ("p50", 50), ("p90", 90), ("p99", 99), ("max", 100))
@@ -228,10 +258,12 @@ def table(s: dict[str, Any]) -> str:
         f"| CPA at least 0.9 D_b | {100 * s['fraction_cpa_at_least_0_9_d_b']:.2f} % (target 99.5 %) |",
         f"| collisions (CPA below the sum of radii) | {s['collisions']} (target 0) |",
         f"| smallest CPA / D_b | {s['min_cpa_over_d_b']} |",
+        f"| runs that raised (counted as failures) | {len(s['errors'])} |",
         f"| track not completed | {s['not_arrived']} |",
         "| time loss p10 / p50 / p90 / p99 / max | "
         + " / ".join(f"{v:.1f}" for v in s["time_loss_s"].values())
         + " s |",
+        *(f"| raised: seed {e['seed']} | {e['error'][:120].replace('|', '/')} |" for e in s["errors"]),
         "",
         "| kind | runs | CPA < D_b | CPA < 0.9 D_b | collisions | min CPA / D_b | median time loss |",
         "|---|---|---|---|---|---|---|",
@@ -250,6 +282,7 @@ def _plot(out: Path, rows: list[dict[str, Any]]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    rows = [r for r in rows if "error" not in r]
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
     a1.hist([r["cpa_over_d_b"] for r in rows], bins=60)
     a1.axvline(1.0, color="r", ls="--", label="D_b")

@@ -104,7 +104,7 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     summary = run_campaign(
         Path(args.out), runs=args.runs, seed0=args.seed, workers=args.workers, steer=args.steer
     )
-    return 0 if summary["collisions"] == 0 else 1
+    return 0 if summary["collisions"] == 0 and not summary["errors"] else 1
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:

@@ -19,7 +19,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from autopilot.avoidance.constrain import AvoidanceParams
 from autopilot.avoidance.manoeuvre import Phase
 from autopilot.modes import Mode
-from autopilot.sonar_steering import DEFAULT_STEERING
+from autopilot.sonar_steering import DEFAULT_STEERING, STEERING
 from autopilot.vehicle import CoreParams, VehicleCore
 from estimation.coverage import SectorCoverage
 from estimation.navigation import OwnShip
@@ -53,6 +53,11 @@ class SyntheticSonar:
     p_detect: float = 0.9
     clutter_per_scan: float = 1.0
     steer: str = DEFAULT_STEERING  # bow, watch or track: as the autopilot steers the Ping360's sector
+
+    def __post_init__(self) -> None:
+        # As [sonar] steer is checked: an unknown word would otherwise steer like one of the others.
+        if self.steer not in STEERING:
+            raise ValueError(f"sonar steer must be one of {', '.join(STEERING)}, not {self.steer!r}")
 
     def centre_rad(self, wanted_rad: float) -> float:
         """The sector's centre off the bow, kept short of the stern as the driver keeps it."""
