@@ -74,6 +74,7 @@ class AutopilotApp:
     nodes_seen: dict[int, float] = field(default_factory=dict)
     cycles: int = 0
     rejected: dict[str, int] = field(default_factory=dict)
+    faults: dict[str, int] = field(default_factory=dict)  # control cycles that raised, by exception type
     on_cycle: Callable[[CycleOutput], None] | None = None
     last_cycle: CycleOutput | None = None
     tracker: Tracker = field(init=False)
@@ -86,6 +87,7 @@ class AutopilotApp:
     _last_ahrs_wall_s: float = field(default_factory=time.monotonic)
     _boot_wall_s: float = field(default_factory=time.monotonic)
     _failsafe_active: bool = False
+    _fault_active: bool = False
     _reported: int = 0
     _last_zero_wall_s: float = 0.0
     _busy_s: float = 0.0
@@ -190,13 +192,22 @@ class AutopilotApp:
         if self._failsafe_active:
             self._failsafe_active = False
             self.core._event("AHRS back")
-        if self.sonar is not None:
-            self._sonar_step(own)
-            me = np.array([own.north_m, own.east_m, own.v_north_mps, own.v_east_mps])
-            q = self.config.tracker.accel_noise_mps2
-            # Between sweeps the contacts move on: predict each confirmed track to this cycle.
-            self.core.contacts = [estimate(t, me, own.stamp_s, q) for t in self.tracker.tracks if t.confirmed]
-        out = self.core.step(own, own.stamp_s)
+        try:
+            if self.sonar is not None:
+                self._sonar_step(own)
+                me = np.array([own.north_m, own.east_m, own.v_north_mps, own.v_east_mps])
+                q = self.config.tracker.accel_noise_mps2
+                # Between sweeps the contacts move on: predict each confirmed track to this cycle.
+                self.core.contacts = [
+                    estimate(t, me, own.stamp_s, q) for t in self.tracker.tracks if t.confirmed
+                ]
+            out = self.core.step(own, own.stamp_s)
+        except Exception as err:  # a bug in the cycle: the process (and its MAVLink link) lives on
+            self._control_fault(err)
+            return 0
+        if self._fault_active:
+            self._fault_active = False
+            self.core._event("Control cycle running again", mavlink.MAV_SEVERITY_WARNING)
         self.can_port.broadcast(raw_command(out.esc_commands), PRIORITY_HIGH)
         self.cycles += 1
         self.last_cycle = out
@@ -211,6 +222,22 @@ class AutopilotApp:
         if self.on_cycle is not None:
             self.on_cycle(out)
         return 1
+
+    def _control_fault(self, err: Exception) -> None:
+        """No trustworthy output this cycle: stop the thrusters and disarm, as when the AHRS is lost,
+        and say so once per fault. The operator re-arms; a fault that persists disarms again.
+        Holding the last command instead would drive on, blind, on whatever the bug left."""
+        name = type(err).__name__
+        self.faults[name] = self.faults.get(name, 0) + 1
+        self.can_port.broadcast(raw_command([0] * ESC_COUNT), PRIORITY_HIGH)
+        if self.core.armed:
+            self.core.arm(False)
+        if not self._fault_active:
+            self._fault_active = True
+            log.error("control cycle failed: thrusters stopped, disarmed", exc_info=err)
+            self.core._event(f"Control fault ({name}): disarmed", mavlink.MAV_SEVERITY_CRITICAL)
+        else:
+            log.debug("control cycle failed again: %s", err)
 
     def _sonar_step(self, own: OwnShip) -> None:
         """Run the sector scan; at the end of each sweep, detections -> tracker -> contact estimates."""
@@ -432,6 +459,7 @@ class AutopilotApp:
             dvl=own is not None and own.healthy,
             escs=escs,
             armed=self.core.armed,
+            control=not self._fault_active,
         )
 
     def _build(self, name: str) -> Any:

@@ -36,6 +36,7 @@ class Health:
     dvl: bool
     escs: bool
     armed: bool
+    control: bool = True  # False from a fault of the control cycle until a cycle runs again
 
 
 def heartbeat(mode: Mode, armed: bool) -> mavlink.MAVLink_heartbeat_message:
@@ -63,10 +64,10 @@ def sys_status(h: Health, load_fraction: float) -> mavlink.MAVLink_sys_status_me
         S.MAV_SYS_STATUS_AHRS: h.ahrs,
         S.MAV_SYS_STATUS_SENSOR_VISION_POSITION: h.dvl,  # the DVL's velocity aiding
         S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS: h.escs,
-        S.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL: h.ahrs,
-        S.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION: h.ahrs,
-        S.MAV_SYS_STATUS_SENSOR_YAW_POSITION: h.ahrs,
-        S.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL: h.ahrs and h.dvl,
+        S.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL: h.ahrs and h.control,
+        S.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION: h.ahrs and h.control,
+        S.MAV_SYS_STATUS_SENSOR_YAW_POSITION: h.ahrs and h.control,
+        S.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL: h.ahrs and h.dvl and h.control,
     }
     present = 0
     healthy = 0

@@ -82,3 +82,41 @@ def test_guided_yaw_rate_is_followed_then_holds_after_timeout():
     assert sum(rate) / len(rate) == pytest.approx(5.0, abs=0.3)
     late = [s["own"] for s in loop.truth if s["t_s"] >= t_last + 12.0]
     assert all(abs(o["u_mps"]) < 0.1 and abs(math.degrees(o["r_radps"])) < 0.5 for o in late)
+
+
+def test_a_fault_in_the_control_cycle_stops_the_thrusters_disarms_and_says_so(caplog):
+    """A bug that raises in the cycle (here injected into the core's step) must not end the process:
+    the thrusters get neutral commands, the vehicle is disarmed and a ground station is told, and
+    once the cycle runs again the operator can re-arm and go on."""
+    loop = make_loop([(200.0, 0.0)])
+    sys_bits = mavlink.MAV_SYS_STATUS_SENSOR_YAW_POSITION | mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+    try:
+        loop.start_auto()
+        loop.run_until(30.0)
+        assert loop.truth[-1]["own"]["u_mps"] > 0.5
+        assert loop.app._build("SYS_STATUS").onboard_control_sensors_health & sys_bits == sys_bits
+
+        def broken(own, now_s):
+            raise ZeroDivisionError("injected")
+
+        loop.app.core.step = broken
+        with caplog.at_level("INFO"):
+            loop.run_until(40.0)
+        assert not loop.app.core.armed
+        assert loop.app.faults["ZeroDivisionError"] > 100  # every cycle, counted
+        assert not loop.runner.sim.thrust_demand_n().any()
+        assert loop.truth[-1]["own"]["u_mps"] < 0.3  # stopping
+        assert loop.app._build("SYS_STATUS").onboard_control_sensors_health & sys_bits == 0
+        said = [r.getMessage() for r in caplog.records]
+        assert said.count("Control fault (ZeroDivisionError): disarmed") == 1  # once, not per cycle
+
+        del loop.app.core.step  # the class's step again
+        loop.run_until(42.0)
+        assert loop.app._build("SYS_STATUS").onboard_control_sensors_health & sys_bits == sys_bits
+        assert not loop.app.core.armed  # recovering does not re-arm by itself
+        arm = command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        assert loop.send(arm)[0].result == mavlink.MAV_RESULT_ACCEPTED
+        loop.run_until(60.0)
+    finally:
+        loop.close()
+    assert loop.truth[-1]["own"]["u_mps"] > 0.5
