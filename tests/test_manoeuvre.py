@@ -209,8 +209,7 @@ def test_a_young_tracks_inflated_circle_does_not_send_the_vehicle_running_alongs
 def test_a_late_contact_that_cruise_can_only_flee_is_passed_at_the_sprint_speed():
     """Tracked P2, bench seed 17: two missed sweeps, the contact confirmed at 63 m with D_b 50 m (61.9
     m inflated). At cruise only fleeing keeps D_b, just (176 deg of turn, 50.0 m, 91 s predicted):
-    the run ended at 49.2 m. At the sprint speed a 78 deg turn to port, ahead of the contact (the
-    score ranks safety above the configured side), keeps 57.7 m and loses less."""
+    the run ended at 49.2 m. At the sprint speed a 78 deg turn to port keeps 57.7 m and loses less."""
     own = OwnMotion(97.2, 0.0, 0.0, 1.0, 0.0)
     late = Threat(Encounter(63.34, 0.8003, 1.024, -1.5646), 61.85, 8)
     plans = {}

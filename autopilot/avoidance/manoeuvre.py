@@ -525,10 +525,7 @@ class Avoidance:
         paper's other control, and the one left to a contact confirmed late: in the tracked P2
         (bench seeds 11 and 17: a track begun on an echo of clutter; two missed sweeps) confirmation
         came at 63 m of a 50 m D_b, cruise left only fleeing (176 deg of turn, 92 s predicted loss)
-        and the CPA was 45-49 m; at 1.3 m/s a 78 deg turn keeps 56 m and loses 70 s.
-        Either side is weighed, as the score ranks them (safety first): that 78 deg turn runs ahead
-        of the contact, not astern as configured. Held to the configured side, the sprint changed
-        none of those runs."""
+        and the CPA was 45-49 m; at 1.3 m/s a 78 deg turn keeps 56 m and loses 70 s."""
         p = self.params
         step = math.radians(p.course_step_deg)
         courses = _grid(desired_rad, step)
