@@ -192,8 +192,7 @@ def test_a_young_tracks_inflated_circle_does_not_send_the_vehicle_running_alongs
     alongside it, which never passes it; stopping lets it cross ahead at more than D_b."""
     own = OwnMotion(81.0, 0.0, 0.0, 1.0, 0.0)
     young = Threat(Encounter(85.2, math.radians(45.0), 1.1, math.radians(-87.0)), 71.4, 10)
-    # At the sprint speed the circles' edge beats stopping (test_a_late_contact_...); without it:
-    av = Avoidance(AvoidanceParams(safe_distance_m=50.0, sprint_speed_mps=0.0))
+    av = Avoidance(AvoidanceParams(safe_distance_m=50.0))
     cmd = av.step(0.0, own, 0.0, 1.0, (200.0, 0.0), 0.0, [young])
     assert cmd.prediction is not None and math.isfinite(cmd.prediction.time_loss_s)
     assert cmd.prediction.cpa_m[10] >= 50.0
@@ -204,31 +203,6 @@ def test_a_young_tracks_inflated_circle_does_not_send_the_vehicle_running_alongs
         held = av.step(0.1 * k, own, 0.0, 1.0, (200.0, 0.0), 0.0, [young])
         assert held.speed_mps == 0.0 and held.heading_rad == own.heading_rad
         assert held.phase in (Phase.TURN, Phase.CLOSING)
-
-
-def test_a_late_contact_that_cruise_can_only_flee_is_passed_at_the_sprint_speed():
-    """Tracked P2, bench seed 17: two missed sweeps, the contact confirmed at 63 m with D_b 50 m (61.9
-    m inflated). At cruise only fleeing keeps D_b, just (176 deg of turn, 50.0 m, 91 s predicted):
-    the run ended at 49.2 m. At the sprint speed a 78 deg turn to port keeps 57.7 m and loses less."""
-    own = OwnMotion(97.2, 0.0, 0.0, 1.0, 0.0)
-    late = Threat(Encounter(63.34, 0.8003, 1.024, -1.5646), 61.85, 8)
-    plans = {}
-    for sprint in (1.3, 0.0):
-        av = Avoidance(AvoidanceParams(safe_distance_m=50.0, sprint_speed_mps=sprint))
-        cmd = av.step(0.0, own, 0.0, 1.0, (400.0, 0.0), 0.0, [late])
-        assert cmd.prediction is not None and cmd.speed_mps == cmd.prediction.speed_mps
-        plans[sprint] = cmd.prediction
-    fast, cruise = plans[1.3], plans[0.0]
-    assert cruise.speed_mps == 1.0 and cruise.heading_change_deg > 170.0
-    assert cruise.cpa_m[8] < 50.0 + 0.5 < fast.cpa_m[8]
-    assert fast.speed_mps == 1.3 and fast.heading_change_deg < 90.0
-    assert fast.time_loss_s < cruise.time_loss_s
-    # The sprint is only for plans that fall short: P1 at cruise keeps its circle and stays at cruise.
-    av = Avoidance(AvoidanceParams(sigma_k=0.0))
-    p1 = av.step(0.0, OwnMotion(0.0, 0.0, 0.0, 1.0, 0.0), 0.0, 1.0, (400.0, 0.0), 0.0, [Threat(P1, 25.0, 1)])
-    assert p1.speed_mps == 1.0
-    with pytest.raises(ValueError):
-        AvoidanceParams(sprint_speed_mps=1.6).validate()
 
 
 def _mid_turn(held_deg: float, planned_s: float, track_id: int) -> Avoidance:

@@ -80,10 +80,6 @@ class Prediction:
     hold_course_rad: float | None = None
 
 
-# A candidate plan as the planner weighs it: (its score, see Avoidance._score; side; speed; prediction).
-Scored = tuple[tuple[float, bool, float, float], int, float, Prediction]
-
-
 @dataclass(frozen=True)
 class Command:
     speed_mps: float
@@ -447,7 +443,7 @@ class Avoidance:
         speeds = [speed_mps]
         if p.speed_control:
             speeds += [speed_mps * f for f in (0.5, 0.0)]
-        best: Scored | None = None
+        best: tuple[tuple[float, bool, float, float], int, float, Prediction] | None = None
         moving = any(t.encounter.speed_mps > 0.05 for t in threats)
         # Only contacts that forbid some course now can shape the manoeuvre: roll out with those.
         relevant: list[Threat] = []
@@ -506,48 +502,7 @@ class Avoidance:
         # from 201 to 318 s).
         if (best[0][0] > 0 or best[0][1]) and moving:
             best = self._holds(own, goal, speed_mps, threats, best)
-        short = best[0][0] > 0 or best[0][2] > 0
-        if short and moving and p.speed_control and p.sprint_speed_mps > speed_mps:
-            best = self._sprints(own, desired_rad, goal, speed_mps, threats, best)
         return best[0], (best[1], best[2], best[3])
-
-    def _sprints(
-        self,
-        own: OwnMotion,
-        desired_rad: float,
-        goal: tuple[float, float],
-        speed_mps: float,
-        threats: list[Threat],
-        best: Scored,
-    ) -> Scored:
-        """When no plan at cruise keeps the (inflated) circles: the circles' edge either way at the
-        sprint speed, until the way back is clear; the best of those and ``best``. Speed is the
-        paper's other control, and the one left to a contact confirmed late: in the tracked P2
-        (bench seeds 11 and 17: a track begun on an echo of clutter; two missed sweeps) confirmation
-        came at 63 m of a 50 m D_b, cruise left only fleeing (176 deg of turn, 92 s predicted loss)
-        and the CPA was 45-49 m; at 1.3 m/s a 78 deg turn keeps 56 m and loses 70 s."""
-        p = self.params
-        step = math.radians(p.course_step_deg)
-        courses = _grid(desired_rad, step)
-        centre = len(courses) // 2
-        ok, _, _ = admissible(courses, p.sprint_speed_mps, threats, p.horizon_s)
-        for side in (1, -1):
-            i = follow_boundary(ok, centre, side) if ok[centre] else _first(ok, centre, side)
-            if i is None:
-                continue
-            loss, cpas, turned = rollout(
-                own, goal, threats, p, self.limits, speed_mps, p.sprint_speed_mps, side if i != centre else 1
-            )
-            score = self._score(loss, cpas, threats)
-            if score < best[0]:
-                name = "none" if i == centre else ("starboard" if side > 0 else "port")
-                best = (
-                    score,
-                    side,
-                    p.sprint_speed_mps,
-                    Prediction(round(loss, 2), cpas, round(turned, 1), p.sprint_speed_mps, name),
-                )
-        return best
 
     def _holds(
         self,
@@ -555,8 +510,8 @@ class Avoidance:
         goal: tuple[float, float],
         speed_mps: float,
         threats: list[Threat],
-        best: Scored,
-    ) -> Scored:
+        best: tuple[tuple[float, bool, float, float], int, float, Prediction],
+    ) -> tuple[tuple[float, bool, float, float], int, float, Prediction]:
         """When following the circles' edge falls short (below D_b, or never ends): the manoeuvres that
         turn to a course and hold it until the way back is clear, every ``HOLD_STEP`` around from the
         heading, at cruise; the best of those and ``best``. The edge keeps the vehicle as near the goal's
