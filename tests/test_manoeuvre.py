@@ -192,7 +192,8 @@ def test_a_young_tracks_inflated_circle_does_not_send_the_vehicle_running_alongs
     alongside it, which never passes it; stopping lets it cross ahead at more than D_b."""
     own = OwnMotion(81.0, 0.0, 0.0, 1.0, 0.0)
     young = Threat(Encounter(85.2, math.radians(45.0), 1.1, math.radians(-87.0)), 71.4, 10)
-    av = Avoidance(AvoidanceParams(safe_distance_m=50.0))
+    # At the sprint speed the circles' edge beats stopping (test_a_late_contact_...); without it:
+    av = Avoidance(AvoidanceParams(safe_distance_m=50.0, sprint_speed_mps=0.0))
     cmd = av.step(0.0, own, 0.0, 1.0, (200.0, 0.0), 0.0, [young])
     assert cmd.prediction is not None and math.isfinite(cmd.prediction.time_loss_s)
     assert cmd.prediction.cpa_m[10] >= 50.0
@@ -203,6 +204,63 @@ def test_a_young_tracks_inflated_circle_does_not_send_the_vehicle_running_alongs
         held = av.step(0.1 * k, own, 0.0, 1.0, (200.0, 0.0), 0.0, [young])
         assert held.speed_mps == 0.0 and held.heading_rad == own.heading_rad
         assert held.phase in (Phase.TURN, Phase.CLOSING)
+
+
+def test_a_plan_short_of_the_circles_at_cruise_is_weighed_at_the_sprint_speed():
+    """Campaign seed 803 at 142 s: five contacts, and the best plan at cruise falls 1.7 m short of D_b
+    itself and loses 303 s. At 1.3 m/s the other side is short by 1.0 m and loses 49 s: taken (the
+    run went from 0.88 to 0.90 D_b). Seed 635 at 123 s: two contacts, D_b kept at cruise but a young
+    track's inflated circle 10 m short; the sprint on the configured side is short by less."""
+    own = OwnMotion(141.93, 14.89, 0.0942, 1.0026, 0.1745)
+    five = [
+        Threat(Encounter(73.14, -0.4039, 0.613, 0.5018), 52.11, 1),
+        Threat(Encounter(39.05, -1.0256, 0.907, -1.3063), 27.36, 2),
+        Threat(Encounter(26.85, -1.1761, 0.965, 2.1174), 30.53, 5),
+        Threat(Encounter(81.94, -0.0387, 0.786, -2.5739), 38.88, 10),
+        Threat(Encounter(80.68, -0.6510, 1.078, 1.9052), 45.39, 11),
+    ]
+    plans = {}
+    for sprint in (1.3, 0.0):
+        av = Avoidance(AvoidanceParams(safe_distance_m=25.90, sprint_speed_mps=sprint))
+        plans[sprint] = av._plan(own, -0.0714, 1.0, (350.0, 0.0), five)
+    (s_fast, v_fast, fast), (s_cruise, v_cruise, cruise) = plans[1.3], plans[0.0]
+    assert v_cruise == 1.0 and v_fast == 1.3 and s_fast != s_cruise
+    short = {
+        k: max(25.90 - 0.5 - min(pr.cpa_m.values()), 0.0) for k, pr in (("fast", fast), ("cruise", cruise))
+    }
+    assert short["fast"] < short["cruise"] and fast.time_loss_s < cruise.time_loss_s
+
+    own = OwnMotion(123.10, -26.12, -0.2761, 1.0, -0.0036)
+    two = [
+        Threat(Encounter(56.82, 0.2271, 0.754, -0.3175), 65.72, 6),
+        Threat(Encounter(50.73, 0.0551, 0.668, 0.8395), 38.24, 17),
+    ]
+    for sprint, want in ((1.3, 1.3), (0.0, 1.0)):
+        av = Avoidance(AvoidanceParams(safe_distance_m=32.71, sprint_speed_mps=sprint))
+        _, speed, pr = av._plan(own, 0.1146, 1.0, (350.0, 0.0), two)
+        assert speed == want and min(pr.cpa_m.values()) >= 32.71
+
+
+def test_the_sprint_keeps_the_configured_side_while_d_b_itself_is_kept_at_cruise():
+    """Tracked P2, bench seed 17: two missed sweeps, the contact confirmed at 63 m with D_b 50 m (61.9
+    m inflated). At cruise, astern, only fleeing keeps D_b (176 deg of turn, 50.0 m predicted): D_b
+    itself is kept, so the sprint may not cross ahead of the contact. With ``passing = "fastest"``
+    it may, and a 78 deg turn ahead at 1.3 m/s keeps 57.7 m and loses less (the run had 49.2 m)."""
+    own = OwnMotion(97.2, 0.0, 0.0, 1.0, 0.0)
+    late = Threat(Encounter(63.34, 0.8003, 1.024, -1.5646), 61.85, 8)
+    cmds = {}
+    for passing in ("astern", "fastest"):
+        av = Avoidance(AvoidanceParams(safe_distance_m=50.0, passing=passing))
+        cmds[passing] = av.step(0.0, own, 0.0, 1.0, (400.0, 0.0), 0.0, [late]).prediction
+    astern, fastest = cmds["astern"], cmds["fastest"]
+    assert astern.speed_mps == 1.0 and astern.heading_change_deg > 170.0 and astern.cpa_m[8] >= 49.5
+    assert fastest.speed_mps == 1.3 and fastest.heading_change_deg < 90.0 and fastest.cpa_m[8] > 55.0
+    # The sprint is only for plans that fall short: P1 at cruise keeps its circle and stays at cruise.
+    av = Avoidance(AvoidanceParams(sigma_k=0.0))
+    p1 = av.step(0.0, OwnMotion(0.0, 0.0, 0.0, 1.0, 0.0), 0.0, 1.0, (400.0, 0.0), 0.0, [Threat(P1, 25.0, 1)])
+    assert p1.speed_mps == 1.0
+    with pytest.raises(ValueError):
+        AvoidanceParams(sprint_speed_mps=1.6).validate()
 
 
 def _mid_turn(held_deg: float, planned_s: float, track_id: int) -> Avoidance:

@@ -41,14 +41,21 @@ class AvoidanceParams:
     # 584 s predicted astern, 62 s ahead; it ran 250 s with the contact astern, out of the sonar's
     # sector, lost its track and turned back into it). Such a plan yields to the other side.
     endless_loss_s: float = 180.0
+    # When no plan at cruise keeps the circles (a contact confirmed late, after missed detections),
+    # the same plans are weighed at this speed too; 0: never. Below the 1.5 m/s top speed: there
+    # the horizontal thrusters' 622 N all go to surge drag, at 1.3 m/s 472 N do (UKWIAL-MODEL.md's
+    # X_u, X_uu), which leaves the yaw authority to turn at the rate limit.
+    sprint_speed_mps: float = 1.3
 
     def validate(self) -> None:
         if self.passing not in ("astern", "ahead", "fastest"):
             raise ValueError("passing must be astern, ahead or fastest")
         if self.method not in ("constrained", "paper", "paper_lead", "fixed30", "none"):
             raise ValueError("method must be constrained, paper, paper_lead, fixed30 or none")
-        if self.margin_m < 0 or self.return_horizon_m < 0 or self.max_inflation < 0 or self.replan_s < 0:
+        if min(self.margin_m, self.return_horizon_m, self.max_inflation, self.replan_s) < 0:
             raise ValueError("margin_m, return_horizon_m, max_inflation and replan_s must not be negative")
+        if not 0 <= self.sprint_speed_mps <= 1.5:  # the controller's limit is the vehicle's top speed
+            raise ValueError("sprint_speed_mps must be between 0 (off) and the 1.5 m/s top speed")
         if not self.endless_loss_s > 0:
             raise ValueError("endless_loss_s must be positive")
         if self.safe_distance_m <= 0 or self.sigma_k < 0 or self.horizon_s <= 0:

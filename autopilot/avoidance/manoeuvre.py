@@ -80,6 +80,10 @@ class Prediction:
     hold_course_rad: float | None = None
 
 
+# A candidate plan as the planner weighs it: (its score, see Avoidance._score; side; speed; prediction).
+Scored = tuple[tuple[float, bool, float, float], int, float, Prediction]
+
+
 @dataclass(frozen=True)
 class Command:
     speed_mps: float
@@ -443,7 +447,7 @@ class Avoidance:
         speeds = [speed_mps]
         if p.speed_control:
             speeds += [speed_mps * f for f in (0.5, 0.0)]
-        best: tuple[tuple[float, bool, float, float], int, float, Prediction] | None = None
+        best: Scored | None = None
         moving = any(t.encounter.speed_mps > 0.05 for t in threats)
         # Only contacts that forbid some course now can shape the manoeuvre: roll out with those.
         relevant: list[Threat] = []
@@ -502,7 +506,55 @@ class Avoidance:
         # from 201 to 318 s).
         if (best[0][0] > 0 or best[0][1]) and moving:
             best = self._holds(own, goal, speed_mps, threats, best)
+        short = best[0][0] > 0 or best[0][2] > 0
+        if short and moving and p.speed_control and p.sprint_speed_mps > speed_mps:
+            best = self._sprints(own, desired_rad, goal, speed_mps, threats, best)
         return best[0], (best[1], best[2], best[3])
+
+    def _sprints(
+        self,
+        own: OwnMotion,
+        desired_rad: float,
+        goal: tuple[float, float],
+        speed_mps: float,
+        threats: list[Threat],
+        best: Scored,
+    ) -> Scored:
+        """When no plan at cruise keeps the (inflated) circles: the circles' edge either way at the
+        sprint speed, until the way back is clear; the best of those and ``best``. Speed is the
+        paper's other control, and the one left to contacts confirmed late. On the configured side
+        only, unless even the uninflated D_b is predicted short: a young track's inflated circle is
+        often not kept astern at cruise, and sprinting ahead of it then turned the SITL's P2 over
+        vcan0 (contact confirmed at 90 m) into a 100 deg turn ahead of the contact losing 110 s.
+        Campaign seeds 635 (two contacts, a young track's circle 10 m short at cruise: astern, as
+        configured) and 803 (five contacts, 1.7 m short of D_b itself: the other side) are the
+        cases it is for."""
+        p = self.params
+        step = math.radians(p.course_step_deg)
+        courses = _grid(desired_rad, step)
+        centre = len(courses) // 2
+        ok, astern, _ = admissible(courses, p.sprint_speed_mps, threats, p.horizon_s)
+        # The configured side only, unless even the uninflated D_b is predicted short.
+        sided = p.passing != "fastest" and best[0][0] <= 0
+        for side in (1, -1):
+            i = follow_boundary(ok, centre, side) if ok[centre] else _first(ok, centre, side)
+            if i is None:
+                continue
+            if sided and i != centre and bool(astern[i]) != (p.passing == "astern"):
+                continue
+            loss, cpas, turned = rollout(
+                own, goal, threats, p, self.limits, speed_mps, p.sprint_speed_mps, side if i != centre else 1
+            )
+            score = self._score(loss, cpas, threats)
+            if score < best[0]:
+                name = "none" if i == centre else ("starboard" if side > 0 else "port")
+                best = (
+                    score,
+                    side,
+                    p.sprint_speed_mps,
+                    Prediction(round(loss, 2), cpas, round(turned, 1), p.sprint_speed_mps, name),
+                )
+        return best
 
     def _holds(
         self,
@@ -510,8 +562,8 @@ class Avoidance:
         goal: tuple[float, float],
         speed_mps: float,
         threats: list[Threat],
-        best: tuple[tuple[float, bool, float, float], int, float, Prediction],
-    ) -> tuple[tuple[float, bool, float, float], int, float, Prediction]:
+        best: Scored,
+    ) -> Scored:
         """When following the circles' edge falls short (below D_b, or never ends): the manoeuvres that
         turn to a course and hold it until the way back is clear, every ``HOLD_STEP`` around from the
         heading, at cruise; the best of those and ``best``. The edge keeps the vehicle as near the goal's
