@@ -61,6 +61,9 @@ def test_a_run_that_raises_is_kept_as_a_failure_and_the_others_still_count():
     bad = one_recorded((3, 351.0, "sideways"))  # an unknown sector steering raises in the run
     assert bad["seed"] == 3 and bad["kind"] == draw(3)[0]
     assert bad["error"].startswith("ValueError") and "sideways" in bad["error"]
+    # A seed the draw itself rejects is kept too, of an unknown kind (it aborted the campaign before).
+    undrawn = one_recorded((-1, 351.0, "watch"))
+    assert undrawn["kind"] == "unknown" and undrawn["error"].startswith("ValueError")
     good = {
         "seed": 1,
         "kind": "crossing_starboard",

@@ -161,13 +161,17 @@ def one(job: tuple[int, float, str]) -> dict[str, Any]:
 def one_recorded(job: tuple[int, float, str]) -> dict[str, Any]:
     """``one``, with a run that raises kept as a row of its own (its seed and error) so that one bug
     does not throw away the other runs' results; the summary counts it as a failure."""
+    seed = job[0]
     try:
         return one(job)
     except Exception as e:  # any failure of one run is a result of the campaign, kept as a row
-        seed = job[0]
+        try:
+            kind = draw(seed)[0]
+        except Exception:  # the draw itself is what raised: the error below says so
+            kind = "unknown"
         return {
             "seed": seed,
-            "kind": draw(seed)[0],
+            "kind": kind,
             "error": f"{type(e).__name__}: {e}",
             "traceback": traceback.format_exc(limit=-3),
         }
