@@ -241,26 +241,42 @@ def test_a_plan_short_of_the_circles_at_cruise_is_weighed_at_the_sprint_speed():
         assert speed == want and min(pr.cpa_m.values()) >= 32.71
 
 
-def test_the_sprint_keeps_the_configured_side_while_d_b_itself_is_kept_at_cruise():
+def test_the_sprint_crosses_ahead_only_of_a_contact_first_reported_late():
     """Tracked P2, bench seed 17: two missed sweeps, the contact confirmed at 63 m with D_b 50 m (61.9
-    m inflated). At cruise, astern, only fleeing keeps D_b (176 deg of turn, 50.0 m predicted): D_b
-    itself is kept, so the sprint may not cross ahead of the contact. With ``passing = "fastest"``
-    it may, and a 78 deg turn ahead at 1.3 m/s keeps 57.7 m and loses less (the run had 49.2 m)."""
+    m inflated). At cruise, astern, only fleeing keeps D_b (176 deg of turn, 50.0 m predicted, and the
+    run had 49.2 m). First reported inside 1.5 D_b, that is a late contact: the sprint may cross
+    ahead of it, and a 78 deg turn at 1.3 m/s keeps 57.7 m and loses less. The same estimate of a
+    contact first reported at 90 m (the SITL's P2 over vcan0) keeps the configured side, as it does
+    with ``late_within_db = 0``; with ``passing = "fastest"`` the sprint may cross ahead anyway."""
     own = OwnMotion(97.2, 0.0, 0.0, 1.0, 0.0)
     late = Threat(Encounter(63.34, 0.8003, 1.024, -1.5646), 61.85, 8)
     cmds = {}
-    for passing in ("astern", "fastest"):
-        av = Avoidance(AvoidanceParams(safe_distance_m=50.0, passing=passing))
-        cmds[passing] = av.step(0.0, own, 0.0, 1.0, (400.0, 0.0), 0.0, [late]).prediction
-    astern, fastest = cmds["astern"], cmds["fastest"]
-    assert astern.speed_mps == 1.0 and astern.heading_change_deg > 170.0 and astern.cpa_m[8] >= 49.5
-    assert fastest.speed_mps == 1.3 and fastest.heading_change_deg < 90.0 and fastest.cpa_m[8] > 55.0
+    for case, passing, within, first_m in (
+        ("late", "astern", 1.5, None),
+        ("seen at 90 m", "astern", 1.5, 90.0),
+        ("rule off", "astern", 0.0, None),
+        ("fastest", "fastest", 1.5, 90.0),
+    ):
+        av = Avoidance(AvoidanceParams(safe_distance_m=50.0, passing=passing, late_within_db=within))
+        if first_m is not None:
+            av._first_seen = {8: first_m}
+        cmds[case] = av.step(0.0, own, 0.0, 1.0, (400.0, 0.0), 0.0, [late]).prediction
+        assert av._first_seen == {8: first_m or 63.34}
+    for case in ("seen at 90 m", "rule off"):
+        kept = cmds[case]
+        assert kept.speed_mps == 1.0 and kept.heading_change_deg > 170.0 and 49.5 <= kept.cpa_m[8] < 50.5
+    for case in ("late", "fastest"):
+        ahead = cmds[case]
+        assert ahead.speed_mps == 1.3 and ahead.heading_change_deg < 90.0 and ahead.cpa_m[8] > 55.0
+        assert ahead.side == "port" and ahead.time_loss_s < cmds["rule off"].time_loss_s
     # The sprint is only for plans that fall short: P1 at cruise keeps its circle and stays at cruise.
     av = Avoidance(AvoidanceParams(sigma_k=0.0))
     p1 = av.step(0.0, OwnMotion(0.0, 0.0, 0.0, 1.0, 0.0), 0.0, 1.0, (400.0, 0.0), 0.0, [Threat(P1, 25.0, 1)])
     assert p1.speed_mps == 1.0
     with pytest.raises(ValueError):
         AvoidanceParams(sprint_speed_mps=1.6).validate()
+    with pytest.raises(ValueError):
+        AvoidanceParams(late_within_db=-1.0).validate()
 
 
 def _mid_turn(held_deg: float, planned_s: float, track_id: int) -> Avoidance:

@@ -46,6 +46,11 @@ class AvoidanceParams:
     # the horizontal thrusters' 622 N all go to surge drag, at 1.3 m/s 472 N do (UKWIAL-MODEL.md's
     # X_u, X_uu), which leaves the yaw authority to turn at the rate limit.
     sprint_speed_mps: float = 1.3
+    # A contact first reported inside this many D_b is a late one (missed sweeps, a track begun
+    # by clutter): the sprint may pass it on either side, since the turn astern of it at cruise was
+    # planned on an estimate a sweep or two old and already falls short (tracked P2 seeds 11 and
+    # 17, confirmed at 62 m of D_b = 50 m, passed at 45 and 49 m). 0: never.
+    late_within_db: float = 1.5
 
     def validate(self) -> None:
         if self.passing not in ("astern", "ahead", "fastest"):
@@ -56,6 +61,8 @@ class AvoidanceParams:
             raise ValueError("margin_m, return_horizon_m, max_inflation and replan_s must not be negative")
         if not 0 <= self.sprint_speed_mps <= 1.5:  # the controller's limit is the vehicle's top speed
             raise ValueError("sprint_speed_mps must be between 0 (off) and the 1.5 m/s top speed")
+        if not 0 <= self.late_within_db <= 10:
+            raise ValueError("late_within_db must be between 0 (never) and 10 safe distances")
         if not self.endless_loss_s > 0:
             raise ValueError("endless_loss_s must be positive")
         if self.safe_distance_m <= 0 or self.sigma_k < 0 or self.horizon_s <= 0:

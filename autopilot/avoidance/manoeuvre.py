@@ -375,6 +375,9 @@ class Avoidance:
     _pending: Future[tuple[int, float, Prediction] | None] | None = None
     _replanning: Future[tuple[int, float, Prediction] | None] | None = None
     _planned_s: float = 0.0
+    # The range each track was first reported at (see AvoidanceParams.late_within_db), for the
+    # tracks reported now: a track id is never reused, so one gone is dropped for good.
+    _first_seen: dict[int, float] = field(default_factory=dict)
 
     def reset(self) -> None:
         self._pending = None  # a plan under way is for a situation that is gone
@@ -403,6 +406,9 @@ class Avoidance:
                 self.reset()
             return Command(speed_mps, desired_rad, None, Phase.TRACK)
         threats = [replace(t, d_b_m=t.d_b_m + p.margin_m) for t in threats]
+        self._first_seen = {
+            t.track_id: self._first_seen.get(t.track_id, t.encounter.distance_m) for t in threats
+        }
         if p.method == "constrained":
             return self._constrained(now_s, own, desired_rad, speed_mps, goal, cross_track_m, threats)
         if p.method == "fixed30":
@@ -471,8 +477,7 @@ class Avoidance:
                 i = centre
             if i is None:
                 continue
-            sided = sided_pass and p.passing != "fastest" and i != centre and moving
-            if sided and bool(astern[i]) != (p.passing == "astern"):
+            if _off_side(p.passing, sided_pass and moving, i, centre, astern):
                 continue
             # A plan that keeps every D_b is only beaten on time loss: a candidate that cannot come
             # in under it is not rolled out to the end (its score is then worse on the 'never ends' key).
@@ -528,19 +533,25 @@ class Avoidance:
         vcan0 (contact confirmed at 90 m) into a 100 deg turn ahead of the contact losing 110 s.
         Campaign seeds 635 (two contacts, a young track's circle 10 m short at cruise: astern, as
         configured) and 803 (five contacts, 1.7 m short of D_b itself: the other side) are the
-        cases it is for."""
+        cases it is for. A contact first reported late (``late_within_db``) frees the side too:
+        tracked P2 seeds 11 and 17, confirmed at 62 m, kept 45 and 49 m fleeing astern, and 56 m
+        sprinting ahead."""
         p = self.params
         step = math.radians(p.course_step_deg)
         courses = _grid(desired_rad, step)
         centre = len(courses) // 2
         ok, astern, _ = admissible(courses, p.sprint_speed_mps, threats, p.horizon_s)
-        # The configured side only, unless even the uninflated D_b is predicted short.
-        sided = p.passing != "fastest" and best[0][0] <= 0
+        # The configured side only, unless even the uninflated D_b is predicted short, or a contact
+        # was first reported late.
+        late = any(
+            self._first_seen.get(t.track_id, math.inf) < p.late_within_db * p.safe_distance_m for t in threats
+        )
+        sided = best[0][0] <= 0 and not late
         for side in (1, -1):
             i = follow_boundary(ok, centre, side) if ok[centre] else _first(ok, centre, side)
             if i is None:
                 continue
-            if sided and i != centre and bool(astern[i]) != (p.passing == "astern"):
+            if _off_side(p.passing, sided, i, centre, astern):
                 continue
             loss, cpas, turned = rollout(
                 own, goal, threats, p, self.limits, speed_mps, p.sprint_speed_mps, side if i != centre else 1
@@ -988,6 +999,12 @@ class Avoidance:
             self._set_phase(Phase.TRACK, "clear: back to the track")
             return Command(speed_mps, desired_rad, None, Phase.TRACK)
         return Command(speed_mps, self._held, None, self.phase, self._threats)
+
+
+def _off_side(passing: str, sided: bool, i: int, centre: int, astern: np.ndarray) -> bool:
+    """Whether course ``i`` passes on the side ``passing`` does not configure, when held to it
+    (``sided``): keeping the track course (``centre``) and ``fastest`` pass on no side."""
+    return sided and passing != "fastest" and i != centre and bool(astern[i]) != (passing == "astern")
 
 
 def _first(ok: np.ndarray, centre: int, side: int) -> int | None:
