@@ -134,19 +134,20 @@ def test_encounter_over_vcan0(stack_factory, tmp_path, d_b):
     assert any(t.startswith("Avoidance return") for t in texts)
     targets = [m for m in gcs.seen if m.get_type() == "POSITION_TARGET_LOCAL_NED"]
     yaws = [math.degrees(m.yaw) for m in targets]
-    assert max(yaws) > 10.0  # the avoidance course (to starboard) reached the controller as a setpoint
+    # The avoidance course reached the controller as a setpoint: to starboard, astern of the contact,
+    # or to port ahead of it when the contact is confirmed late (inside 1.5 D_b) and the sprint wins.
+    assert max(abs(y) for y in yaws) > 10.0
     cpa = min(_distance(s) for s in truth)
     final = truth[-1]["own"]
     print(f"CPA {cpa:.1f} m (D_b {d_b}), turn point reached at {t_end:.0f} s, east {final['east_m']:.2f} m")
-    # P1 keeps D_b. P2 (D_b = 50 m) is held to 0.85 D_b: the contact is confirmed at 60-85 m and the
-    # 2-sigma inflation of a young track leaves few courses that keep 50 m (bench avoidance, bus-free
-    # with the tracker, 8db7d8b: 18 of 20 P2 runs at or above D_b; seeds 11 and 17, confirmed at
-    # 61-63 m after misses, at 44.9 and 48.9 m, where no starboard turn begun then keeps 50 m; over
-    # vcan0 53.4-54.1 m in three runs).
-    assert cpa >= (d_b if d_b <= 25.0 else 0.85 * d_b)
+    # Both keep D_b. P2 (D_b = 50 m) was held to 0.85 D_b until the sprint could pass ahead of a
+    # contact confirmed late: confirmed at 60-85 m, no starboard turn begun inside 1.5 D_b kept 50 m
+    # (bench avoidance, bus-free with the tracker: seeds 11 and 17 at 44.9 and 49.2 m; with the late
+    # rule all 20 runs at 51.4 m or more; over vcan0 53.4-54.1 m in three runs before it).
+    assert cpa >= d_b
     assert reached.seq == 1
     assert abs(final["east_m"]) < 2.5  # back on the preset track (east = 0) at its end
-    assert max(abs(s["own"]["east_m"]) for s in truth) > d_b / 4  # it did leave it to pass astern
+    assert max(abs(s["own"]["east_m"]) for s in truth) > d_b / 4  # it did leave it to pass
 
 
 def _distance(s) -> float:
