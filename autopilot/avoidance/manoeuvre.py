@@ -500,8 +500,8 @@ class Avoidance:
             # then the time loss.
             score = self._score(loss, cpas, threats)
             if best is None or score < best[0]:
-                side_name = "none" if i == centre else ("starboard" if side > 0 else "port")
-                best = (score, side, s, Prediction(round(loss, 2), cpas, round(turned, 1), s, side_name))
+                pr = Prediction(round(loss, 2), cpas, round(turned, 1), s, _side_name(i, centre, side))
+                best = (score, side, s, pr)
         if best is None:
             return None
         # Only for a plan short of the uninflated D_b or one that never ends. Tried wherever the
@@ -558,13 +558,9 @@ class Avoidance:
             )
             score = self._score(loss, cpas, threats)
             if score < best[0]:
-                name = "none" if i == centre else ("starboard" if side > 0 else "port")
-                best = (
-                    score,
-                    side,
-                    p.sprint_speed_mps,
-                    Prediction(round(loss, 2), cpas, round(turned, 1), p.sprint_speed_mps, name),
-                )
+                name = _side_name(i, centre, side)
+                pr = Prediction(round(loss, 2), cpas, round(turned, 1), p.sprint_speed_mps, name)
+                best = (score, side, p.sprint_speed_mps, pr)
         return best
 
     def _holds(
@@ -999,6 +995,11 @@ class Avoidance:
             self._set_phase(Phase.TRACK, "clear: back to the track")
             return Command(speed_mps, desired_rad, None, Phase.TRACK)
         return Command(speed_mps, self._held, None, self.phase, self._threats)
+
+
+def _side_name(i: int, centre: int, side: int) -> str:
+    """The side a plan along the circles' edge turns to, as predictions report it."""
+    return "none" if i == centre else ("starboard" if side > 0 else "port")
 
 
 def _off_side(passing: str, sided: bool, i: int, centre: int, astern: np.ndarray) -> bool:
