@@ -14,7 +14,6 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,6 +28,7 @@ from autopilot import telemetry
 from autopilot.config import AutopilotConfig
 from autopilot.link import DATA_STREAMS, DEFAULT_RATES_HZ, Router, StreamScheduler, message_name
 from autopilot.mission import MissionServer, Origin
+from autopilot.plan_worker import PlanWorker
 from autopilot.vehicle import CycleOutput, VehicleCore
 from drivers.ahrs import AhrsDecodeError, ahrs_from_dronecan
 from drivers.canbus import PRIORITY_HIGH, DroneCANPort, data_type_id
@@ -94,7 +94,7 @@ class AutopilotApp:
     _load_window_start_s: float = field(default_factory=time.monotonic)
     _load: float = 0.0
     longest_cycle_ms: float = 0.0  # of the control cycle's compute, since start (logged at close)
-    _planner: ThreadPoolExecutor | None = None
+    _planner: PlanWorker | None = None
 
     def __post_init__(self) -> None:
         self._defaults = self.config
@@ -115,8 +115,8 @@ class AutopilotApp:
             self.missions.items = stored_items
         self.core.set_track(self.missions.track())
         if self.config.avoidance.background_planning:
-            self._planner = ThreadPoolExecutor(1, thread_name_prefix="avoidance-plan")
-            self.core.avoidance.executor = self._planner
+            self._planner = PlanWorker()
+            self.core.avoidance.plan_in_background()
         rates = dict(DEFAULT_RATES_HZ)
         rates.update(self.config.mavlink.rates_hz)
         self.streams = StreamScheduler({k: v for k, v in rates.items() if v > 0})
@@ -201,7 +201,11 @@ class AutopilotApp:
                 self.core.contacts = [
                     estimate(t, me, own.stamp_s, q) for t in self.tracker.tracks if t.confirmed
                 ]
+            if self._planner is not None:
+                self._planner.pump(self.core.avoidance)
             out = self.core.step(own, own.stamp_s)
+            if self._planner is not None:
+                self._planner.pump(self.core.avoidance)
         except Exception as err:  # a bug in the cycle: the process (and its MAVLink link) lives on
             self._control_fault(err)
             return 0
@@ -527,7 +531,7 @@ class AutopilotApp:
         if self.contact_log is not None:
             self.contact_log.close()
         if self._planner is not None:
-            self._planner.shutdown(wait=False, cancel_futures=True)
+            self._planner.close()
         self.router.close()
 
 

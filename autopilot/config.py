@@ -6,7 +6,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from autopilot.avoidance.constrain import AvoidanceParams
+from autopilot.avoidance.params import AvoidanceParams
 from autopilot.control import ControlParams
 from autopilot.guidance import GuidanceParams
 from autopilot.sonar_steering import DEFAULT_STEERING, STEERING

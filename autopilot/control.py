@@ -13,9 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-
-def wrap(angle_rad: float) -> float:
-    return math.atan2(math.sin(angle_rad), math.cos(angle_rad))
+from estimation.angles import wrap
 
 
 @dataclass(frozen=True)

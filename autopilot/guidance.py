@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from autopilot.control import wrap
+from estimation.angles import wrap
 
 
 @dataclass(frozen=True)

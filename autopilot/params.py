@@ -19,6 +19,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from autopilot.avoidance.registry import METHODS
 from drivers.errors import ConfigError
 
 log = logging.getLogger(__name__)
@@ -109,9 +110,9 @@ PARAMS: tuple[ParamSpec, ...] = (
         "method",
         INT32,
         0,
-        4,
-        "0 constrained, 1 paper, 2 paper_lead, 3 fixed30, 4 none",
-        ("constrained", "paper", "paper_lead", "fixed30", "none"),
+        len(METHODS) - 1,
+        ", ".join(f"{i} {name}" for i, name in enumerate(METHODS)),
+        tuple(METHODS),  # the registry's order: a method added later takes the next number
     ),
     ParamSpec("AVD_SIGMA_K", "avoidance", "sigma_k", REAL32, 0, 5, "D_b inflation, sigmas of the CPA"),
     ParamSpec("AVD_ALERT_DIST", "sonar", "alert_distance_m", REAL32, 5, 500, "COLLISION alert distance, m"),

@@ -17,15 +17,17 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.allocation import Allocation, Allocator
-from autopilot.avoidance.constrain import AvoidanceParams, Threat
-from autopilot.avoidance.geometry import Encounter
-from autopilot.avoidance.manoeuvre import Avoidance, Command, Limits, OwnMotion
-from autopilot.control import Controller, ControlParams, Demand, wrap
+from autopilot.avoidance.manoeuvre import Avoidance
+from autopilot.avoidance.params import AvoidanceParams
+from autopilot.avoidance.threats import threats_from
+from autopilot.avoidance.types import Command, Limits, OwnMotion
+from autopilot.control import Controller, ControlParams, Demand
 from autopilot.guidance import GuidanceOutput, GuidanceParams, TrackGuidance, leg_geometry
 from autopilot.modes import MODES, Mode
 from autopilot.setpoint import Setpoint, SetpointError, from_mavlink, velocity_setpoint
 from autopilot.sonar_steering import watch_centre
 from drivers.thrusters import ESC_COUNT, ThrusterLayout, thrust_to_command
+from estimation.angles import wrap
 from estimation.navigation import OwnShip
 from estimation.tracker import ContactEstimate
 
@@ -140,8 +142,7 @@ class VehicleCore:
         """New gains and limits (a PARAM_SET); controller state and the track progress are kept."""
         self.params = params
         self.controller.params = params.control
-        self.avoidance.params = params.avoidance
-        self.avoidance.limits = self._new_avoidance(params).limits
+        self.avoidance.configure(params.avoidance, self._new_avoidance(params).limits)
         if self.guidance is not None:
             self.guidance.params = params.guidance
         if self.cruise_speed_mps == self._base_cruise_mps:
@@ -403,14 +404,7 @@ class VehicleCore:
     def _avoid(self, g: GuidanceOutput, own: OwnShip, now_s: float) -> Command:
         """Avoidance constrains guidance's setpoint by the contacts (course, yaw rate and speed)."""
         p = self.params.avoidance
-        threats = [
-            Threat(
-                Encounter(e.distance_m, e.bearing_rad, e.speed_mps, e.course_rad),
-                p.safe_distance_m + min(p.sigma_k * e.sigma["cpa_m"], p.max_inflation * p.safe_distance_m),
-                e.track_id,
-            )
-            for e in self.contacts
-        ]
+        threats = threats_from(self.contacts, p)
         assert self.guidance is not None
         goal = self.guidance.points[g.leg_index]
         start = self.guidance.origin if g.leg_index == 0 else self.guidance.points[g.leg_index - 1]

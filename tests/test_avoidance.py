@@ -6,9 +6,10 @@ import math
 import numpy as np
 import pytest
 
-from autopilot.avoidance.constrain import AvoidanceParams, Threat
+from autopilot.avoidance.forbidden import admissible
 from autopilot.avoidance.geometry import Encounter, cpa
-from autopilot.avoidance.manoeuvre import admissible
+from autopilot.avoidance.params import AvoidanceParams
+from autopilot.avoidance.types import Threat
 from ukwial.demo import run_demo
 
 HORIZON_S = AvoidanceParams().horizon_s

@@ -31,3 +31,51 @@ def test_layering(package):
     for path in (ROOT / package).rglob("*.py"):
         bad = imports(path) - ALLOWED[package]
         assert not bad, f"{path.relative_to(ROOT)} imports {bad}"
+
+
+def modules(path: Path) -> set[str]:
+    """Every module ``path`` imports, in full (``autopilot.avoidance.types``, ``threading``)."""
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            out.add(node.module)
+    return out
+
+
+# The pure cores: no threads, futures or processes; the shells (autopilot/app.py, plan_worker.py) run them.
+CORES = ["autopilot/avoidance", "estimation"]
+
+
+@pytest.mark.parametrize("core", CORES)
+def test_cores_hold_no_threads(core):
+    for path in (ROOT / core).rglob("*.py"):
+        bad = {m for m in modules(path) if m.split(".")[0] in ("threading", "concurrent", "multiprocessing")}
+        assert not bad, f"{path.relative_to(ROOT)} imports {bad}"
+
+
+def test_avoidance_stands_on_its_own():
+    """Avoidance imports nothing of the vehicle around it (so a companion process can run it alone)."""
+    for path in (ROOT / "autopilot/avoidance").rglob("*.py"):
+        outside = {
+            m for m in modules(path) if m.startswith("autopilot.") and not m.startswith("autopilot.avoidance")
+        }
+        assert not outside, f"{path.relative_to(ROOT)} imports {outside}"
+
+
+def test_method_names_appear_only_in_the_registry():
+    """A method is added by one file and one registry line: no other module names one."""
+    from autopilot.avoidance.registry import METHODS
+
+    for package in ("autopilot", "estimation", "ukwial", "sitl", "drivers"):
+        for path in (ROOT / package).rglob("*.py"):
+            if path.name == "registry.py":
+                continue
+            # The one exception: the parameter's default, the method the vehicle runs unless configured.
+            text = "\n".join(
+                ln for ln in path.read_text().splitlines() if not ln.startswith("    method: str = ")
+            )
+            # "none" is also the side of a plan that keeps the track course: not checked.
+            named = {m for m in METHODS if m != "none" and (f'"{m}"' in text or f"'{m}'" in text)}
+            assert not named, f"{path.relative_to(ROOT)} names {named}"

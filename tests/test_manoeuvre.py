@@ -2,25 +2,21 @@
 (bus-free runner: the SITL's 3-DOF model, the autopilot's controller, contacts fed as truth)."""
 
 import math
-import threading
-from concurrent.futures import ThreadPoolExecutor
+import time
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from autopilot.avoidance.constrain import AvoidanceParams, Threat
+from autopilot.avoidance.constrained.planner import best_candidate
+from autopilot.avoidance.constrained.state import ManoeuvreState
+from autopilot.avoidance.forbidden import admissible, cpa_grids, escape, follow_boundary
 from autopilot.avoidance.geometry import Encounter, cpa
-from autopilot.avoidance.manoeuvre import (
-    Avoidance,
-    OwnMotion,
-    Phase,
-    admissible,
-    cpa_grids,
-    escape,
-    follow_boundary,
-    rollout,
-)
+from autopilot.avoidance.manoeuvre import Avoidance
+from autopilot.avoidance.params import AvoidanceParams
+from autopilot.avoidance.rollout import rollout
+from autopilot.avoidance.types import Limits, OwnMotion, Phase, Threat
+from autopilot.plan_worker import PlanWorker
 from sitl.scenario import Scenario, packaged_scenario
 from ukwial.encounter import nominal_arrival, run_encounter
 
@@ -71,7 +67,14 @@ def test_rollout_predicts_the_tangent_course_change_for_a_static_object():
     own = OwnMotion(0.0, 0.0, 0.0, 1.0, 0.0)
     static = Threat(Encounter(150.0, 0.0, 0.0, 0.0), 25.0, 1)
     loss, cpas, turned = rollout(
-        own, (400.0, 0.0), [static], AvoidanceParams(), Avoidance().limits, 1.0, 1.0, 1
+        own,
+        (400.0, 0.0),
+        [static],
+        params=AvoidanceParams(),
+        limits=Limits(),
+        cruise_mps=1.0,
+        speed_mps=1.0,
+        side=1,
     )
     assert cpas[1] >= 24.5
     assert turned == pytest.approx(math.degrees(math.asin(25.0 / 150.0)), abs=1.5)
@@ -93,32 +96,51 @@ def test_a_background_plan_is_the_inline_plan_and_the_track_course_is_held_meanw
     own = OwnMotion(0.0, 0.0, 0.0, 1.0, 0.0)
     threats = [Threat(P1, 25.0, 1)]
     inline = Avoidance(AvoidanceParams(sigma_k=0.0)).step(0.0, own, 0.0, 1.0, (400.0, 0.0), 0.0, threats)
-    gate = threading.Event()
-    with ThreadPoolExecutor(1) as pool:
-        pool.submit(gate.wait)  # the worker is busy: the plan waits behind this
-        av = Avoidance(AvoidanceParams(sigma_k=0.0), executor=pool)
-        for k in range(3):
-            held = av.step(0.02 * k, own, 0.0, 1.0, (400.0, 0.0), 0.0, threats)
-            assert held.phase == Phase.TRACK and held.heading_rad == 0.0 and not av.events
-        gate.set()
-        av._pending.result(timeout=30)
-        cmd = av.step(0.1, own, 0.0, 1.0, (400.0, 0.0), 0.0, threats)
+    av = Avoidance(AvoidanceParams(sigma_k=0.0), background=True)
+    for k in range(3):
+        held = av.step(0.02 * k, own, 0.0, 1.0, (400.0, 0.0), 0.0, threats)
+        assert held.phase == Phase.TRACK and held.heading_rad == 0.0 and not av.events
+        assert len(av.waiting()) == 1  # one plan asked for, not one a cycle
+    job = av.waiting()[0]
+    job.deliver(job.solve())
+    cmd = av.step(0.1, own, 0.0, 1.0, (400.0, 0.0), 0.0, threats)
     assert cmd.phase == Phase.TURN and cmd.heading_rad == inline.heading_rad
-    assert cmd.prediction == inline.prediction
+    assert cmd.prediction == inline.prediction and not av.waiting()
     assert any(e.startswith("Avoidance turn") for e in av.events)
+
+
+def _pump_until_solved(worker: PlanWorker, av: Avoidance) -> None:
+    deadline = time.monotonic() + 30.0
+    while av.waiting():
+        assert time.monotonic() < deadline, "the plan worker never delivered"
+        worker.pump(av)
+        time.sleep(0.005)
+
+
+def test_the_plan_worker_solves_the_plan_on_its_thread_and_delivers_it():
+    own = OwnMotion(0.0, 0.0, 0.0, 1.0, 0.0)
+    threats = [Threat(P1, 25.0, 1)]
+    inline = Avoidance(AvoidanceParams(sigma_k=0.0)).step(0.0, own, 0.0, 1.0, (400.0, 0.0), 0.0, threats)
+    worker = PlanWorker()
+    try:
+        av = Avoidance(AvoidanceParams(sigma_k=0.0), background=True)
+        assert av.step(0.0, own, 0.0, 1.0, (400.0, 0.0), 0.0, threats).phase == Phase.TRACK
+        _pump_until_solved(worker, av)
+        cmd = av.step(0.02, own, 0.0, 1.0, (400.0, 0.0), 0.0, threats)
+    finally:
+        worker.close()
+    assert cmd.phase == Phase.TURN and cmd.prediction == inline.prediction
 
 
 def test_a_plan_under_way_is_dropped_when_the_threat_goes():
     own = OwnMotion(0.0, 0.0, 0.0, 1.0, 0.0)
-    gate = threading.Event()
-    with ThreadPoolExecutor(1) as pool:
-        pool.submit(gate.wait)
-        av = Avoidance(AvoidanceParams(sigma_k=0.0), executor=pool)
-        av.step(0.0, own, 0.0, 1.0, (400.0, 0.0), 0.0, [Threat(P1, 25.0, 1)])
-        assert av._pending is not None
-        cmd = av.step(0.02, own, 0.0, 1.0, (400.0, 0.0), 0.0, [])
-        gate.set()
-    assert cmd.phase == Phase.TRACK and av._pending is None and av.phase == Phase.TRACK
+    av = Avoidance(AvoidanceParams(sigma_k=0.0), background=True)
+    av.step(0.0, own, 0.0, 1.0, (400.0, 0.0), 0.0, [Threat(P1, 25.0, 1)])
+    job = av.waiting()[0]
+    cmd = av.step(0.02, own, 0.0, 1.0, (400.0, 0.0), 0.0, [])
+    assert cmd.phase == Phase.TRACK and not av.waiting() and av.phase == Phase.TRACK
+    job.deliver(job.solve())  # delivered late, to no one: nothing changes
+    assert av.step(0.04, own, 0.0, 1.0, (400.0, 0.0), 0.0, []).phase == Phase.TRACK and not av.events
 
 
 def test_paper_law_turns_at_the_yaw_rate_limit_with_u_sign_delta():
@@ -206,6 +228,13 @@ def test_a_young_tracks_inflated_circle_does_not_send_the_vehicle_running_alongs
         assert held.phase in (Phase.TURN, Phase.CLOSING)
 
 
+def _plan(params: AvoidanceParams, own: OwnMotion, desired_rad: float, threats: list[Threat]):
+    """(side, speed, prediction) of the plan from track following to (350, 0) at 1 m/s."""
+    c = best_candidate(own, desired_rad, 1.0, (350.0, 0.0), threats, params, Limits(), {})
+    assert c is not None
+    return c.plan.side, c.plan.speed_mps, c.plan.prediction
+
+
 def test_a_plan_short_of_the_circles_at_cruise_is_weighed_at_the_sprint_speed():
     """Campaign seed 803 at 142 s: five contacts, and the best plan at cruise falls 1.7 m short of D_b
     itself and loses 303 s. At 1.3 m/s the other side is short by 1.0 m and loses 49 s: taken (the
@@ -221,8 +250,9 @@ def test_a_plan_short_of_the_circles_at_cruise_is_weighed_at_the_sprint_speed():
     ]
     plans = {}
     for sprint in (1.3, 0.0):
-        av = Avoidance(AvoidanceParams(safe_distance_m=25.90, sprint_speed_mps=sprint))
-        plans[sprint] = av._plan(own, -0.0714, 1.0, (350.0, 0.0), five)
+        plans[sprint] = _plan(
+            AvoidanceParams(safe_distance_m=25.90, sprint_speed_mps=sprint), own, -0.0714, five
+        )
     (s_fast, v_fast, fast), (s_cruise, v_cruise, cruise) = plans[1.3], plans[0.0]
     assert v_cruise == 1.0 and v_fast == 1.3 and s_fast != s_cruise
     short = {
@@ -236,8 +266,9 @@ def test_a_plan_short_of_the_circles_at_cruise_is_weighed_at_the_sprint_speed():
         Threat(Encounter(50.73, 0.0551, 0.668, 0.8395), 38.24, 17),
     ]
     for sprint, want in ((1.3, 1.3), (0.0, 1.0)):
-        av = Avoidance(AvoidanceParams(safe_distance_m=32.71, sprint_speed_mps=sprint))
-        _, speed, pr = av._plan(own, 0.1146, 1.0, (350.0, 0.0), two)
+        _, speed, pr = _plan(
+            AvoidanceParams(safe_distance_m=32.71, sprint_speed_mps=sprint), own, 0.1146, two
+        )
         assert speed == want and min(pr.cpa_m.values()) >= 32.71
 
 
@@ -259,9 +290,9 @@ def test_the_sprint_crosses_ahead_only_of_a_contact_first_reported_late():
     ):
         av = Avoidance(AvoidanceParams(safe_distance_m=50.0, passing=passing, late_within_db=within))
         if first_m is not None:
-            av._first_seen = {8: first_m}
+            av.state.first_seen_m = {8: first_m}
         cmds[case] = av.step(0.0, own, 0.0, 1.0, (400.0, 0.0), 0.0, [late]).prediction
-        assert av._first_seen == {8: first_m or 63.34}
+        assert av.state.first_seen_m == {8: first_m or 63.34}
     for case in ("seen at 90 m", "rule off"):
         kept = cmds[case]
         assert kept.speed_mps == 1.0 and kept.heading_change_deg > 170.0 and 49.5 <= kept.cpa_m[8] < 50.5
@@ -279,12 +310,25 @@ def test_the_sprint_crosses_ahead_only_of_a_contact_first_reported_late():
         AvoidanceParams(late_within_db=-1.0).validate()
 
 
+def _under_way(params: AvoidanceParams, phase: Phase, side: int, goal, held_rad, threats, planned_s):
+    """An avoidance with a constrained manoeuvre under way at cruise, as a run had it."""
+    av = Avoidance(params)
+    av.state = ManoeuvreState(
+        phase=phase,
+        side=side,
+        speed_mps=1.0,
+        goal=goal,
+        held_rad=held_rad,
+        threats=threats,
+        planned_s=planned_s,
+    )
+    return av
+
+
 def _mid_turn(held_deg: float, planned_s: float, track_id: int) -> Avoidance:
     """A starboard manoeuvre under way for ``track_id`` (the state the tracked P2 runs were in)."""
-    av = Avoidance(AvoidanceParams(safe_distance_m=50.0))
-    av.phase, av._side, av._speed, av._goal = Phase.TURN, 1, 1.0, (400.0, 0.0)
-    av._held, av._threats, av._planned_s = math.radians(held_deg), (track_id,), planned_s
-    return av
+    p = AvoidanceParams(safe_distance_m=50.0)
+    return _under_way(p, Phase.TURN, 1, (400.0, 0.0), math.radians(held_deg), (track_id,), planned_s)
 
 
 def test_a_turn_is_not_reversed_back_through_the_contact():
@@ -299,11 +343,11 @@ def test_a_turn_is_not_reversed_back_through_the_contact():
     assert cmd.phase in (Phase.TURN, Phase.CLOSING) and cmd.heading_rad is not None
     assert math.remainder(cmd.heading_rad - own.heading_rad, 2 * math.pi) > math.radians(90.0)
     # Decided once per reversal: the next cycle turns on to starboard on the decision kept.
-    assert av._way == 1
+    assert av.state.way == 1
     turned = replace(own, heading_rad=own.heading_rad + math.radians(0.4))
     again = av.step(89.2, turned, math.radians(-37.4), 1.0, (400.0, 0.0), 4.59, [grown])
     assert math.remainder(again.heading_rad - turned.heading_rad, 2 * math.pi) > math.radians(90.0)
-    assert av._way == 1
+    assert av.state.way == 1
 
 
 def test_a_reversal_weighed_after_the_last_contact_is_gone_goes_back_the_short_way():
@@ -314,7 +358,7 @@ def test_a_reversal_weighed_after_the_last_contact_is_gone_goes_back_the_short_w
     own = OwnMotion(86.906, 4.593, math.radians(150.0), 1.0, math.radians(10.0))
     av = _mid_turn(-174.83, 89.0, 11)
     cmd = av.step(89.16, own, math.radians(-37.4), 1.0, (400.0, 0.0), 4.59, [])
-    assert cmd.heading_rad is not None and av._way == -1
+    assert cmd.heading_rad is not None and av.state.way == -1
     assert math.remainder(cmd.heading_rad - own.heading_rad, 2 * math.pi) < 0  # to port, back to north
 
 
@@ -335,18 +379,11 @@ def test_a_rollout_can_go_on_turning_the_long_way_round():
     than a right angle the other way, then follows the circles' edge as before."""
     own = OwnMotion(86.906, 4.593, math.radians(78.66), 1.0, math.radians(10.0))
     grown = Threat(Encounter(70.96, math.radians(43.26), 1.009, math.radians(-97.66)), 71.96, 11)
-    args = (
-        own,
-        (400.0, 0.0),
-        [grown],
-        AvoidanceParams(safe_distance_m=50.0),
-        Avoidance().limits,
-        1.0,
-        1.0,
-        1,
+    kw = dict(
+        params=AvoidanceParams(safe_distance_m=50.0), limits=Limits(), cruise_mps=1.0, speed_mps=1.0, side=1
     )
-    back = rollout(*args, held_rad=math.radians(-174.83))
-    on = rollout(*args, way=1, held_rad=math.radians(-174.83))
+    back = rollout(own, (400.0, 0.0), [grown], **kw, held_rad=math.radians(-174.83))
+    on = rollout(own, (400.0, 0.0), [grown], **kw, way=1, held_rad=math.radians(-174.83))
     assert on[1][11] > back[1][11] + 10.0  # round to starboard passes far wider
     assert on[2] == pytest.approx(180.0, abs=3.0)  # to the half turn, then back to the track
 
@@ -362,11 +399,9 @@ def test_alongside_a_contact_as_fast_as_we_are_the_re_plan_turns_away_and_holds_
     own = OwnMotion(78.746, 4.589, 1.37268, 1.0, 0.17455)
     seen = Threat(Encounter(53.931, -0.98634, 1.01528, 1.72899), 52.08, 10)
     p = AvoidanceParams(safe_distance_m=26.04)
-    av = Avoidance(p)
-    av.phase, av._side, av._speed, av._goal = Phase.TURN, 1, 1.0, goal
-    av._held, av._threats, av._planned_s = 1.67642, (10,), 72.9
+    av = _under_way(p, Phase.TURN, 1, goal, 1.67642, (10,), 72.9)
     inflated = [replace(seen, d_b_m=seen.d_b_m + p.margin_m)]
-    edge = rollout(own, goal, inflated, p, av.limits, 1.0, 1.0, 1)
+    edge = rollout(own, goal, inflated, params=p, limits=av.limits, cruise_mps=1.0, speed_mps=1.0, side=1)
     assert not edge[0] <= p.endless_loss_s  # going on along the edge never ends
     desired = math.atan2(goal[1] - own.east_m, goal[0] - own.north_m)
     cmd = av.step(81.0, own, desired, 1.0, goal, own.east_m, [seen])
@@ -388,9 +423,9 @@ def test_a_rollout_that_holds_a_course_keeps_it_until_the_way_back_is_clear():
     goal's course; past the contact, straight to the goal."""
     own = OwnMotion(0.0, 0.0, 0.0, 1.0, 0.0)
     static = [Threat(Encounter(100.0, 0.0, 0.0, 0.0), 25.3, 1)]
-    args = (own, (400.0, 0.0), static, AvoidanceParams(), Avoidance().limits, 1.0, 1.0, 1)
-    edge = rollout(*args)
-    held = rollout(*args, held_rad=math.radians(60.0), hold=True)
+    kw = dict(params=AvoidanceParams(), limits=Limits(), cruise_mps=1.0, speed_mps=1.0, side=1)
+    edge = rollout(own, (400.0, 0.0), static, **kw)
+    held = rollout(own, (400.0, 0.0), static, **kw, held_rad=math.radians(60.0), hold=True)
     assert edge[2] == pytest.approx(math.degrees(math.asin(25.3 / 100.0)), abs=2.0)
     assert held[2] == pytest.approx(60.0, abs=1.0)
     assert held[1][1] >= 25.3 - 0.5 and edge[0] < held[0] < math.inf
@@ -424,16 +459,19 @@ def test_a_re_plan_runs_in_the_background_like_the_first_plan():
     own = OwnMotion(0.0, 0.0, 0.0, 1.0, 0.0)
     slow = Threat(Encounter(120.0, math.radians(45.0), 0.8, math.radians(270.0)), 25.0, 1)
     fast = Threat(Encounter(110.0, math.radians(45.0), 1.2, math.radians(270.0)), 25.0, 1)
-    with ThreadPoolExecutor(1) as pool:
-        av = Avoidance(AvoidanceParams(passing="ahead", sigma_k=0.0), executor=pool)
+    worker = PlanWorker()
+    try:
+        av = Avoidance(AvoidanceParams(passing="ahead", sigma_k=0.0), background=True)
         av.step(0.0, own, 0.0, 1.0, (400.0, 0.0), 0.0, [slow])
-        av._pending.result(timeout=30)
+        _pump_until_solved(worker, av)
         first = av.step(0.02, own, 0.0, 1.0, (400.0, 0.0), 0.0, [slow])
         held = av.step(8.1, own, 0.0, 1.0, (400.0, 0.0), 0.0, [fast])
-        assert av._replanning is not None and held.prediction == first.prediction
-        av._replanning.result(timeout=30)
+        assert av.waiting() and held.prediction == first.prediction
+        _pump_until_solved(worker, av)
         cmd = av.step(8.2, own, 0.0, 1.0, (400.0, 0.0), 0.0, [fast])
-    assert av._replanning is None and cmd.prediction != first.prediction
+    finally:
+        worker.close()
+    assert not av.waiting() and cmd.prediction != first.prediction
     assert any(e.startswith("Avoidance re-plan") for e in av.events)
 
 
@@ -455,11 +493,11 @@ def test_a_return_that_would_pass_inside_d_b_is_re_planned():
     goal = (350.0, 0.0)
     params = AvoidanceParams(safe_distance_m=d_b)
     for replan_s in (8.0, 0.0):
-        av = Avoidance(replace(params, replan_s=replan_s))
-        # The executor's state at that moment: returning, on the starboard side, at cruise.
-        av.phase, av._side, av._speed, av._held = Phase.RETURN, 1, 1.0, 1.4378
-        av._goal, av._threats, av._planned_s = goal, (1,), 100.0
-        _, cpas, _ = rollout(own, goal, threats, av.params, av.limits, 1.0, 1.0, 1)
+        # The state at that moment: returning, on the starboard side, at cruise.
+        av = _under_way(replace(params, replan_s=replan_s), Phase.RETURN, 1, goal, 1.4378, (1,), 100.0)
+        _, cpas, _ = rollout(
+            own, goal, threats, params=av.params, limits=av.limits, cruise_mps=1.0, speed_mps=1.0, side=1
+        )
         assert min(cpas.values()) < d_b - 1.0  # going on is predicted inside D_b
         cmd = av.step(121.0, own, -1.4065, 1.0, goal, 36.19, threats)
         replanned = any(e.startswith("Avoidance re-plan") for e in av.events)
@@ -480,13 +518,14 @@ def test_a_return_is_not_re_planned_only_because_it_is_predicted_never_to_end():
         Threat(Encounter(35.22, 0.1735, 1.403, -1.1374), 33.46, 51),
     ]
     goal = (350.0, 0.0)
-    av = Avoidance(AvoidanceParams(safe_distance_m=d_b))
-    av.phase, av._side, av._speed, av._held = Phase.RETURN, -1, 1.0, -0.8662
-    av._goal, av._threats, av._planned_s = goal, (6,), 360.0
-    loss, cpas, _ = rollout(own, goal, threats, av.params, av.limits, 1.0, 1.0, -1)
+    av = _under_way(AvoidanceParams(safe_distance_m=d_b), Phase.RETURN, -1, goal, -0.8662, (6,), 360.0)
+    loss, cpas, _ = rollout(
+        own, goal, threats, params=av.params, limits=av.limits, cruise_mps=1.0, speed_mps=1.0, side=-1
+    )
     assert not math.isfinite(loss) and min(cpas.values()) >= d_b  # never ends, keeps D_b
-    plan = av._scored_plan(own, math.atan2(goal[1] - own.east_m, goal[0] - own.north_m), 1.0, goal, threats)
-    assert plan is not None and math.isfinite(plan[1][2].time_loss_s)  # a plan that ends exists
+    desired = math.atan2(goal[1] - own.east_m, goal[0] - own.north_m)
+    plan = best_candidate(own, desired, 1.0, goal, threats, av.params, av.limits, {})
+    assert plan is not None and math.isfinite(plan.plan.prediction.time_loss_s)  # a plan that ends exists
     cmd = av.step(379.1, own, 1.5017, 1.0, goal, -86.72, threats)
     assert not any(e.startswith("Avoidance re-plan") for e in av.events)
     assert cmd.phase == Phase.RETURN
@@ -509,11 +548,13 @@ def test_a_return_beside_a_contact_astern_that_keeps_pace_is_re_planned_on_never
     ]
     threats = [Threat(Encounter(d, b, v, c), r - margin, i) for d, b, v, c, r, i in seen]
     goal = (350.0, 0.0)
-    av = Avoidance(AvoidanceParams(safe_distance_m=d_b))
-    av.phase, av._side, av._speed, av._held = Phase.RETURN, 1, 1.0, 1.94626
-    av._goal, av._threats, av._planned_s = goal, (4, 24, 35, 47), 218.8
+    av = _under_way(
+        AvoidanceParams(safe_distance_m=d_b), Phase.RETURN, 1, goal, 1.94626, (4, 24, 35, 47), 218.8
+    )
     inflated = [replace(t, d_b_m=t.d_b_m + margin) for t in threats]
-    edge = rollout(own, goal, inflated, av.params, av.limits, 1.0, 1.0, 1)
+    edge = rollout(
+        own, goal, inflated, params=av.params, limits=av.limits, cruise_mps=1.0, speed_mps=1.0, side=1
+    )
     assert not math.isfinite(edge[0]) and min(edge[1][i] for i in (4, 24, 35)) >= d_b
     desired = math.atan2(goal[1] - own.east_m, goal[0] - own.north_m)
     av.step(226.9, own, desired, 1.0, goal, own.east_m, threats)
@@ -537,11 +578,12 @@ def test_a_new_contact_on_the_way_back_is_planned_for_at_once_on_time_loss_too()
     ]
     goal = (350.0, 0.0)
     for known in ((3,), (3, 11)):
-        av = Avoidance(AvoidanceParams(safe_distance_m=d_b))
-        av.phase, av._side, av._speed, av._held = Phase.RETURN, 1, 1.0, -0.1003
-        av._goal, av._threats, av._planned_s = goal, known, 145.8  # the timer is not due
+        p = AvoidanceParams(safe_distance_m=d_b)
+        av = _under_way(p, Phase.RETURN, 1, goal, -0.1003, known, 145.8)  # the timer is not due
         margin = [replace(t, d_b_m=t.d_b_m + av.params.margin_m) for t in threats]
-        loss, cpas, _ = rollout(own, goal, margin, av.params, av.limits, 1.0, 1.0, 1)
+        loss, cpas, _ = rollout(
+            own, goal, margin, params=av.params, limits=av.limits, cruise_mps=1.0, speed_mps=1.0, side=1
+        )
         assert not math.isfinite(loss) and cpas[11] >= d_b  # going on: never ends, outside D_b
         cmd = av.step(145.9, own, -1.2976, 1.0, goal, 21.41, threats)
         replanned = any(e.startswith("Avoidance re-plan") for e in av.events)
@@ -550,7 +592,7 @@ def test_a_new_contact_on_the_way_back_is_planned_for_at_once_on_time_loss_too()
             pr = cmd.prediction
             assert pr is not None and pr.side == "port" and math.isfinite(pr.time_loss_s)
             assert min(pr.cpa_m.values()) >= d_b and cmd.heading_rad < own.heading_rad
-            assert set(av._threats) == {3, 11}
+            assert set(av.state.threats) == {3, 11}
 
 
 def test_a_return_with_the_way_back_clear_goes_straight_back_across_a_forbidden_band():
@@ -569,17 +611,22 @@ def test_a_return_with_the_way_back_clear_goes_straight_back_across_a_forbidden_
     courses = np.radians(np.arange(0.0, 360.0, 0.25))
     ok, _, _ = admissible(courses, 1.0, threats, params.horizon_s)
     assert ok[0] and not ok[int(78 / 0.25)] and ok[int(100 / 0.25)]  # a band between held and goal
-    _, cpas, _ = rollout(own, goal, threats, params, Avoidance(params).limits, 1.0, 1.0, 1)
+    _, cpas, _ = rollout(
+        own,
+        goal,
+        threats,
+        params=params,
+        limits=Avoidance(params).limits,
+        cruise_mps=1.0,
+        speed_mps=1.0,
+        side=1,
+    )
     assert min(cpas[t.track_id] - t.d_b_m for t in threats) > 0  # the way straight back keeps them
-    av = Avoidance(params)
-    av.phase, av._side, av._speed, av._held = Phase.RETURN, 1, 1.0, math.radians(114.0)
-    av._goal, av._threats, av._planned_s = goal, (3, 17), 220.0
+    av = _under_way(params, Phase.RETURN, 1, goal, math.radians(114.0), (3, 17), 220.0)
     cmd = av.step(225.0, own, 0.0, 1.0, goal, 0.2, threats)
     assert cmd.phase == Phase.TRACK and cmd.heading_rad == pytest.approx(0.0, abs=1e-9)
     # Off the track, the same: the command is the goal's course, not the held side of the band.
-    av = Avoidance(params)
-    av.phase, av._side, av._speed, av._held = Phase.RETURN, 1, 1.0, math.radians(114.0)
-    av._goal, av._threats, av._planned_s = goal, (3, 17), 220.0
+    av = _under_way(params, Phase.RETURN, 1, goal, math.radians(114.0), (3, 17), 220.0)
     off = OwnMotion(32.0, 20.0, math.radians(114.0), 1.0, 0.0)
     cmd = av.step(225.0, off, 0.0, 1.0, goal, 20.0, threats)
     back = math.atan2(goal[1] - off.east_m, goal[0] - off.north_m)
@@ -602,11 +649,11 @@ def test_a_manoeuvre_predicted_to_lose_minutes_counts_as_one_that_never_ends():
     goal = (350.0, 0.0)
     for endless in (180.0, math.inf):  # the default, and the rule before
         params = AvoidanceParams(safe_distance_m=25.90, endless_loss_s=endless)
-        av = Avoidance(params)
-        loss, _, _ = rollout(own, goal, threats, params, av.limits, 1.0, 1.0, 1)
+        av = _under_way(params, Phase.CLOSING, 1, goal, 1.8403, (1, 2, 9, 10), 194.5)
+        loss, _, _ = rollout(
+            own, goal, threats, params=params, limits=av.limits, cruise_mps=1.0, speed_mps=1.0, side=1
+        )
         assert 180.0 < loss < math.inf
-        av.phase, av._side, av._speed, av._held = Phase.CLOSING, 1, 1.0, 1.8403
-        av._goal, av._threats, av._planned_s = goal, (1, 2, 9, 10), 194.5
         cmd = av.step(202.6, own, -1.4781, 1.0, goal, 64.55, threats)
         replanned = any(e.startswith("Avoidance re-plan") for e in av.events)
         assert replanned == (endless == 180.0)

@@ -4,7 +4,7 @@ client and detector, the tracker, and AIS_VESSEL / COLLISION for ground stations
 import math
 from dataclasses import replace
 
-from autopilot.avoidance.constrain import AvoidanceParams
+from autopilot.avoidance.params import AvoidanceParams
 from autopilot.config import AutopilotConfig
 from sitl.scenario import Scenario, packaged_scenario
 from ukwial.demo import InProcessLoop

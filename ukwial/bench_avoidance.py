@@ -24,7 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from autopilot.avoidance.constrain import AvoidanceParams
+from autopilot.avoidance.params import AvoidanceParams
+from autopilot.avoidance.registry import METHODS as REGISTRY
 from sitl.scenario import Scenario, packaged_scenario
 from ukwial.encounter import EncounterResult, nominal_arrival, run_encounter
 
@@ -45,7 +46,8 @@ REFERENCES = (
     Reference("P5", "p5", 25.0),
     Reference("PM", "pm", 25.0),
 )
-METHODS = ("constrained", "paper", "paper_lead", "fixed30", "none")
+METHODS = tuple(REGISTRY)
+OURS = AvoidanceParams().method  # the default method, run with the tracker in the loop too
 
 
 def _scenario(ref: Reference) -> Scenario:
@@ -81,7 +83,7 @@ def _optimal(ref: Reference) -> tuple[dict[str, Any], EncounterResult, Any]:
     from ukwial.optimal import solve
 
     sc = _scenario(ref)
-    ours = run_encounter(sc, _params(ref, "constrained", 0.0), keep_series=True)
+    ours = run_encounter(sc, _params(ref, OURS, 0.0), keep_series=True)
     s = ours.series
     o = solve(
         sc.contacts,
@@ -122,7 +124,7 @@ def run_avoidance_bench(out: Path, seeds: int = 20, workers: int = 2) -> dict[st
             )
         )
         jobs = [(r, m, "truth", 0, nominal[r.id]) for r in REFERENCES for m in METHODS]
-        jobs += [(r, "constrained", "tracked", s, nominal[r.id]) for r in REFERENCES for s in range(seeds)]
+        jobs += [(r, OURS, "tracked", s, nominal[r.id]) for r in REFERENCES for s in range(seeds)]
         rows = list(pool.map(_job, jobs))
         optima = list(pool.map(_optimal, REFERENCES))
     rows += [o[0] for o in optima]
@@ -139,7 +141,7 @@ def _summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for ref in REFERENCES:
         opt = by[(ref.id, "optimal", "truth")]["time_loss_s"]
-        ours = by[(ref.id, "constrained", "truth")]
+        ours = by[(ref.id, OURS, "truth")]
         tracked = [r for r in rows if r["encounter"] == ref.id and r["feed"] == "tracked"]
         ent: dict[str, Any] = {
             "d_b_m": ref.d_b_m,

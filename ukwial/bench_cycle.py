@@ -24,9 +24,11 @@ from typing import Any
 
 import numpy as np
 
-from autopilot.avoidance.constrain import AvoidanceParams, Threat
 from autopilot.avoidance.geometry import Encounter
-from autopilot.avoidance.manoeuvre import Avoidance, OwnMotion, Phase
+from autopilot.avoidance.manoeuvre import Avoidance
+from autopilot.avoidance.params import AvoidanceParams
+from autopilot.avoidance.threats import threats_from
+from autopilot.avoidance.types import OwnMotion, Phase, Threat
 from autopilot.sonar_steering import watch_centre
 from estimation.coverage import SectorCoverage
 from estimation.tracker import Detection, Tracker, TrackerParams, estimate
@@ -85,14 +87,7 @@ def measure(n: int, seconds: float, seed: int) -> dict[str, Any]:
             tracker.step(t, dets, cover, me, 25.0)
             sweep_ms.append((time.perf_counter() - s0) * 1e3)
         est = [estimate(tr, me, t, params.accel_noise_mps2) for tr in tracker.tracks if tr.confirmed]
-        threats = [
-            Threat(
-                Encounter(e.distance_m, e.bearing_rad, e.speed_mps, e.course_rad),
-                25.0 + 2 * e.sigma["cpa_m"],
-                e.track_id,
-            )
-            for e in est
-        ]
+        threats = threats_from(est, avoid.params)  # as the vehicle inflates them, cap included
         watch_centre(0.0, est, math.radians(60.0), 120.0)  # the sonar's steering, every cycle in the app
         avoid.step(t, OwnMotion(me[0], me[1], 0.0, 1.0, 0.0), 0.0, 1.0, (me[0] + 300.0, 0.0), me[1], threats)
         ms = (time.perf_counter() - c0) * 1e3

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from autopilot.avoidance.constrain import AvoidanceParams
+from autopilot.avoidance.params import AvoidanceParams
 from autopilot.sonar_steering import DEFAULT_STEERING
 from sitl.contacts import ContactSpec, Manoeuvre
 from sitl.scenario import Scenario, SimSpec, TrackSpec, VehicleStart

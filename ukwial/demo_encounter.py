@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from autopilot.avoidance.manoeuvre import Phase
+from autopilot.avoidance.types import Phase
 
 
 def _truth_arrays(truth: list[dict[str, Any]], cid: int) -> dict[str, np.ndarray]:

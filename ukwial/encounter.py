@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot.avoidance.constrain import AvoidanceParams
-from autopilot.avoidance.manoeuvre import Phase
+from autopilot.avoidance.params import AvoidanceParams
+from autopilot.avoidance.types import Phase
 from autopilot.modes import Mode
 from autopilot.sonar_steering import DEFAULT_STEERING, STEERING
 from autopilot.vehicle import CoreParams, VehicleCore
