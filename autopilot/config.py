@@ -109,9 +109,7 @@ class SonarSection:
     # turned away from its track to avoid one contact still sees others coming along it. "watch": the
     # bow kept inside the sector, which turns towards the confirmed contacts that close (a contact
     # that made the vehicle turn stays in view instead of coasting unseen while the return heads
-    # back to it). Campaign seeds 0-399: runs below 0.9 D_b watch 13, bow 18. (Before the re-plan,
-    # "watch" had the tracked P3 run ahead of its contact for 300 s and meet it at 0.5-6.4 m in 3 of
-    # 10 runs; with it, all ten keep 28 m.)
+    # back to it); docs/decisions.md has the figures.
     steer: str = DEFAULT_STEERING
     # Every sweep's confirmed contacts, with their sigmas, in STATE_DIR/logs/contacts.jsonl (rotated
     # like the .tlog): what the ground station's AIS_VESSEL cannot carry, for post-dive analysis.

@@ -18,9 +18,7 @@ import numpy as np
 from estimation.tracker import ContactEstimate
 
 STEERING = ("bow", "track", "watch")
-# The default of [sonar] steer, and so of the campaign's and the benches' sonar. `ukwial campaign
-# --runs 1000` (--steer watch / bow, 2d0c25a, single-EKF tracker): runs below 0.9 D_b 11 against
-# 33; time loss p90 32.5 against 44.9 s.
+# The default of [sonar] steer, and so of the campaign's and the benches' sonar (docs/decisions.md).
 DEFAULT_STEERING = "watch"
 
 

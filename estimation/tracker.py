@@ -80,10 +80,8 @@ class TrackerParams:
     filter: str = "imm"
     # 0.2 m/s^2 per sqrt(Hz) gives 0.57 m/s of velocity sigma per axis over an 8 s sweep: a 45 deg
     # turn at 0.7 m/s. Mode changes per scan: straight to manoeuvring, and back. The onset trades
-    # turns followed against the width of every track (CPA sigma, so D_b's inflation and time lost).
-    # 1000-run campaigns (runs below 0.9 D_b; time loss p90): single EKF 11, 32.5 s (4 of them
-    # manoeuvring contacts); onset 0.002: 12, 34.3 s; 0.01: 9, 40.3 s (none manoeuvring); 0.05: 24,
-    # 49.5 s. At 0.002 a 44 deg turn at 0.8 m/s is lost in 9 of 20 runs, at 0.01 in 1 (tests).
+    # turns followed against the width of every track (CPA sigma, so D_b's inflation and time lost):
+    # docs/decisions.md has the campaigns that chose it.
     manoeuvre_accel_noise_mps2: float = 0.2
     manoeuvre_onset_probability: float = 0.01
     manoeuvre_end_probability: float = 0.25
@@ -111,8 +109,7 @@ class TrackerParams:
     tentative_misses: int = 2
     max_position_sigma_m: float = 30.0
     # A confirmed contact outside the sonar's sector (abeam after a turn) is still there: it coasts
-    # this far before it is forgotten, so avoidance keeps it, with its uncertainty, meanwhile. At 60 m
-    # a contact following 50 m astern was forgotten, and the return turned into it (campaign seed 114).
+    # this far before it is forgotten, so avoidance keeps it, with its uncertainty, meanwhile.
     max_coast_sigma_m: float = 90.0
 
     def validate(self) -> None:
@@ -515,8 +512,7 @@ class Tracker:
         # A pair is taken only where the detection is likelier from the track than a false echo with
         # the track missed: P_d P_in N(y; 0, S) > lambda (1 - P_d P_in). Without this, a track that
         # has coasted out of the sector (its S wide, every echo inside its gate) takes the first false
-        # echo when it comes back into view and is dragged off the contact (campaign seed 460: the
-        # contact then came back unseen, from where its track no longer was, and was hit).
+        # echo when it comes back into view and is dragged off the contact.
         pd = self.params.design_p_detect
         keep_cost = 2.0 * math.log(pd / (2 * math.pi * self.params.clutter_density_per_m_rad)) - 2.0 * np.log(
             np.maximum(1.0 - pd * np.clip(p_in, 0.0, 1.0), 1e-12)
