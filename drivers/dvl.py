@@ -17,6 +17,8 @@ import socket
 from collections import Counter
 from dataclasses import dataclass, field
 
+from drivers import strict_json
+
 log = logging.getLogger(__name__)
 
 DEFAULT_PORT = 16171
@@ -129,7 +131,7 @@ def velocity_report(v: DvlVelocity, *, transmit_s: float, sigma_mps: float) -> b
         "format": FORMAT,
         "type": "velocity",
     }
-    return (json.dumps(obj) + "\n").encode()
+    return (strict_json.dumps(obj) + "\n").encode()
 
 
 def dead_reckoning_report(d: DvlDeadReckoning) -> bytes:
@@ -146,7 +148,7 @@ def dead_reckoning_report(d: DvlDeadReckoning) -> bytes:
         "status": 0,
         "format": FORMAT,
     }
-    return (json.dumps(obj) + "\n").encode()
+    return (strict_json.dumps(obj) + "\n").encode()
 
 
 @dataclass

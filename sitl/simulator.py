@@ -14,7 +14,6 @@ shell: CAN port, DVL server, truth log and the clock. Two clocks:
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import time
@@ -26,6 +25,7 @@ from typing import IO, Any
 import dronecan
 import numpy as np
 
+from drivers import strict_json
 from drivers.ahrs import AhrsSample, ahrs_solution
 from drivers.canbus import PRIORITY_HIGH, PRIORITY_LOW, PRIORITY_LOWEST, DroneCANPort, data_type_id
 from drivers.dvl import DvlDeadReckoning, DvlVelocity, dead_reckoning_report, velocity_report
@@ -231,7 +231,7 @@ class SitlRunner:
             for port in self._ports.values():
                 port.broadcast(node_status(sim.t_s), PRIORITY_LOWEST)
         if self.truth_log is not None and self._every(sim.scenario.sim.truth_rate_hz):
-            self.truth_log.write(json.dumps(sim.truth()) + "\n")
+            self.truth_log.write(strict_json.dumps(sim.truth()) + "\n")
             self.truth_log.flush()  # readers (tests, plots) follow the log live
         if self.sonar is not None:
             self.sonar.serve(sim.t_s, sim.x[0:3].copy(), sim.contacts())

@@ -1,6 +1,5 @@
 """Avoidance as a course constraint: closed-form cases, and P1 end to end in one process."""
 
-import json
 import math
 
 import numpy as np
@@ -10,6 +9,7 @@ from autopilot.avoidance.forbidden import admissible
 from autopilot.avoidance.geometry import Encounter, cpa
 from autopilot.avoidance.params import AvoidanceParams
 from autopilot.avoidance.types import Threat
+from drivers import strict_json
 from ukwial.demo import run_demo
 
 HORIZON_S = AvoidanceParams().horizon_s
@@ -70,7 +70,9 @@ def test_demo_p1_end_to_end_cpa_at_least_d_b_back_on_the_track_and_figures(tmp_p
     assert summary["predicted"]["cpa_m"]
     for name in ("encounter_trajectories", "encounter_distance", "encounter_bearing", "encounter_control"):
         assert (tmp_path / f"{name}.png").stat().st_size > 10_000
-    saved = json.loads((tmp_path / "summary.json").read_text())
-    assert saved["contacts"] == summary["contacts"]
-    last = json.loads((tmp_path / "truth.jsonl").read_text().splitlines()[-1])
+    # Strict JSON: the one-leg track has no cross-track figure after leg 1, which is null, not NaN.
+    saved = strict_json.loads((tmp_path / "summary.json").read_text())
+    assert saved["contacts"] == summary["contacts"] and saved["cross_track_rms_m"] is None
+    lines = (tmp_path / "truth.jsonl").read_text().splitlines()
+    last = [strict_json.loads(line) for line in lines][-1]
     assert abs(last["own"]["east_m"]) < 2.0  # on the preset track (east = 0) at its end

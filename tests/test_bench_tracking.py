@@ -1,14 +1,14 @@
 """``ukwial bench tracking`` runs end to end and writes the keys the estimation issue names (a few runs)."""
 
-import json
 import math
 
+from drivers import strict_json
 from ukwial.bench_tracking import run_tracking_bench
 
 
 def test_tracking_bench_smoke(tmp_path):
     result = run_tracking_bench(tmp_path, runs=4, seed=3, contact_counts=(1, 3))
-    saved = json.loads((tmp_path / "tracking.json").read_text())
+    saved = strict_json.loads((tmp_path / "tracking.json").read_text())
     assert saved["runs"] == 4
     for case in ("clean", "cluttered"):
         assert set(saved["rmse_over_sqrt_pcrlb"][case]) == {"D", "N", "V", "psi"}

@@ -26,6 +26,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.config import AutopilotConfig
 from autopilot.modes import Mode
+from drivers import strict_json
 from drivers.canbus import data_type_id
 from sitl.scenario import Scenario, packaged_scenario
 
@@ -152,7 +153,7 @@ def run_loop_bench(out: Path, *, can: str | None, duration_s: float) -> dict[str
         "kernel": platform.release(),
         "cpus": os.cpu_count(),
     }
-    (out / "loop.json").write_text(json.dumps(result, indent=2) + "\n")
+    (out / "loop.json").write_text(strict_json.dumps(result, indent=2) + "\n")
     lat = result["latency"]
     print(
         f"{result['transport']}: real-time factor x{result['realtime_factor']} "
@@ -242,7 +243,7 @@ def run_mavlink_bench(out: Path, *, rates_hz: tuple[float, ...], seconds: float)
         "max_answered_hz_with_control_at_rate": max((r["answered_hz"] for r in keeps), default=0.0),
         "control_rate_required_hz": 0.95 * scenario.sim.tick_hz,
     }
-    (out / "mavlink.json").write_text(json.dumps(result, indent=2) + "\n")
+    (out / "mavlink.json").write_text(strict_json.dumps(result, indent=2) + "\n")
     print(
         f"handled up to {result['max_answered_hz_with_control_at_rate']} msg/s with the control loop at rate"
     )

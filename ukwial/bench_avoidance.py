@@ -16,7 +16,6 @@ at cruise). Writes ``DIR/avoidance.json`` and ``DIR/avoidance.png``.
 
 from __future__ import annotations
 
-import json
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -26,6 +25,7 @@ import numpy as np
 
 from autopilot.avoidance.params import AvoidanceParams
 from autopilot.avoidance.registry import METHODS as REGISTRY
+from drivers import strict_json
 from sitl.scenario import Scenario, packaged_scenario
 from ukwial.encounter import EncounterResult, nominal_arrival, run_encounter
 
@@ -130,7 +130,7 @@ def run_avoidance_bench(out: Path, seeds: int = 20, workers: int = 2) -> dict[st
     rows += [o[0] for o in optima]
     summary = _summarise(rows)
     result = {"encounters": [r.__dict__ for r in REFERENCES], "rows": rows, "summary": summary}
-    (out / "avoidance.json").write_text(json.dumps(result, indent=2) + "\n")
+    (out / "avoidance.json").write_text(strict_json.dumps(result, indent=2) + "\n")
     _plot(out, optima)
     _print(summary)
     return result

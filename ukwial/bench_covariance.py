@@ -4,13 +4,13 @@ finite, symmetric and positive definite. The unit test runs 2e4; the estimation 
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from pathlib import Path
 
 import numpy as np
 
+from drivers import strict_json
 from estimation.tracker import CovarianceError, Detection, Tracker, TrackerParams, check_covariance
 
 
@@ -52,6 +52,6 @@ def run_covariance_bench(out: Path, *, updates: int, seed: int = 9, kind: str = 
         "covariance_resets": tracker.covariance_resets,
         "wall_s": round(time.perf_counter() - t0, 1),
     }
-    (out / "covariance.json").write_text(json.dumps(result, indent=1) + "\n")
-    print(json.dumps(result))
+    (out / "covariance.json").write_text(strict_json.dumps(result, indent=1) + "\n")
+    print(strict_json.dumps(result))
     return result

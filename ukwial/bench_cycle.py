@@ -16,7 +16,6 @@ on a collision course (0-1.5 m/s, meeting the vehicle 60-200 s ahead, at least 3
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from pathlib import Path
@@ -30,6 +29,7 @@ from autopilot.avoidance.params import AvoidanceParams
 from autopilot.avoidance.threats import threats_from
 from autopilot.avoidance.types import OwnMotion, Phase, Threat
 from autopilot.sonar_steering import watch_centre
+from drivers import strict_json
 from estimation.coverage import SectorCoverage
 from estimation.tracker import Detection, Tracker, TrackerParams, estimate
 
@@ -155,7 +155,7 @@ def run_cycle_bench(out: Path, seconds: float = 120.0, seed: int = 3) -> dict[st
         "by_contacts": {str(n): measure(n, seconds, seed) for n in (1, 10, 30)},
         "plan_cycle_ms": measure_plans(100, seed),
     }
-    (out / "cycle.json").write_text(json.dumps(result, indent=2) + "\n")
+    (out / "cycle.json").write_text(strict_json.dumps(result, indent=2) + "\n")
     print(f"{'contacts':>8} {'cycle p50':>10} {'p99':>8} {'sweep p50':>10} {'p99':>8} {'with sweep p99':>15}")
     for n, r in result["by_contacts"].items():
         print(

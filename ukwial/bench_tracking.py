@@ -16,7 +16,6 @@ the sector. Fixed seeds. Reported after convergence (scan 10 on):
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass
@@ -27,6 +26,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 from scipy.stats import chi2
 
+from drivers import strict_json
 from estimation.pcrlb import information_recursion, kinematics_bound
 from estimation.tracker import (
     Detection,
@@ -417,10 +417,10 @@ def run_tracking_bench(
         },
         "wall_s": round(time.perf_counter() - t0, 1),
     }
-    (out / "tracking.json").write_text(json.dumps(result, indent=1) + "\n")
+    (out / "tracking.json").write_text(strict_json.dumps(result, indent=1) + "\n")
     _plot(out, clean, BenchScenario())
     print(
-        json.dumps(
+        strict_json.dumps(
             {
                 k: result[k]
                 for k in (

@@ -13,7 +13,6 @@ and ``DIR/campaign.png`` (histograms of CPA / D_b and of the time loss).
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 import traceback
@@ -27,6 +26,7 @@ import numpy as np
 
 from autopilot.avoidance.params import AvoidanceParams
 from autopilot.sonar_steering import DEFAULT_STEERING
+from drivers import strict_json
 from sitl.contacts import ContactSpec, Manoeuvre
 from sitl.scenario import Scenario, SimSpec, TrackSpec, VehicleStart
 from ukwial.encounter import SyntheticSonar, nominal_arrival, run_encounter
@@ -195,7 +195,7 @@ def run_campaign(
             rows.append(row)
     summary = summarise(rows)
     summary["sonar_steer"] = steer
-    (out / "campaign.json").write_text(json.dumps({"summary": summary, "runs": rows}, indent=2) + "\n")
+    (out / "campaign.json").write_text(strict_json.dumps({"summary": summary, "runs": rows}, indent=2) + "\n")
     (out / "campaign.md").write_text(table(summary))
     _plot(out, rows)
     print(table(summary))

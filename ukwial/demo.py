@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import json
 import logging
 import math
 import os
@@ -25,7 +24,9 @@ from autopilot.app import AutopilotApp
 from autopilot.config import AutopilotConfig
 from autopilot.modes import Mode
 from autopilot.vehicle import CycleOutput
+from drivers import strict_json
 from drivers.config import CanSpec
+from drivers.strict_json import fmt
 from sitl.metrics import track_figures
 from sitl.scenario import Scenario, packaged_scenario
 from sitl.simulator import SitlRunner
@@ -235,10 +236,11 @@ def run_demo(scenario_path: str | None, out: Path, config_path: str | None = Non
         summary["plots"] += demo_encounter.plot(
             loop.truth, loop.cycles, loop.estimates, d_b, config.control.yaw_rate_limit_dps, out
         )
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    summary = strict_json.finite(summary)  # what does not exist is None, in the file and the table alike
+    (out / "summary.json").write_text(strict_json.dumps(summary, indent=2) + "\n")
     with open(out / "truth.jsonl", "w") as f:
         for s in loop.truth:
-            f.write(json.dumps(s) + "\n")
+            f.write(strict_json.dumps(s) + "\n")
     _print_table(summary)
     return summary
 
@@ -248,16 +250,16 @@ def _print_table(s: dict[str, Any]) -> None:
         ("scenario", s["scenario"]),
         ("simulated time", f"{s['sim_time_s']:.1f} s"),
         ("real-time factor", f"x{s['realtime_factor']:.1f}"),
-        ("cross-track RMS after leg 1", f"{s['cross_track_rms_m']:.3f} m"),
-        ("cross-track max after leg 1", f"{s['cross_track_max_m']:.3f} m"),
+        ("cross-track RMS after leg 1", fmt(s["cross_track_rms_m"], ".3f", " m")),
+        ("cross-track max after leg 1", fmt(s["cross_track_max_m"], ".3f", " m")),
     ]
     for c in s.get("contacts", []):
-        rows.append((f"contact {c['id']}: CPA", f"{c['cpa_m']:.2f} m (D_b {c['d_b_m']:.0f} m)"))
+        rows.append((f"contact {c['id']}: CPA", f"{fmt(c['cpa_m'], '.2f', ' m')} (D_b {c['d_b_m']:.0f} m)"))
     if "time_loss_s" in s:
         rows += [
-            ("turn t_p", f"{s['t_p_s']} s"),
-            ("heading change", f"{s['heading_change_deg']} deg"),
-            ("time loss", f"{s['time_loss_s']} s"),
+            ("turn t_p", fmt(s["t_p_s"], "", " s")),
+            ("heading change", fmt(s["heading_change_deg"], "", " deg")),
+            ("time loss", fmt(s["time_loss_s"], "", " s")),
         ]
     rows += [
         (f"turn point {i + 1} ({w['north_m']:.0f}, {w['east_m']:.0f})", f"closest {w['closest_m']:.2f} m")

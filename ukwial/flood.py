@@ -6,12 +6,12 @@
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from drivers import strict_json
 from ukwial.gcs import GroundStation
 
 
@@ -42,4 +42,4 @@ def flood(port: int, rate_hz: float, seconds: float) -> dict[str, float]:
 
 
 if __name__ == "__main__":
-    print(json.dumps(flood(int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3]))))
+    print(strict_json.dumps(flood(int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3]))))
