@@ -191,7 +191,7 @@ class AutopilotApp:
             return 0
         if self._failsafe_active:
             self._failsafe_active = False
-            self.core._event("AHRS back")
+            self.core.announce("AHRS back")
         try:
             if self.sonar is not None:
                 self._sonar_step(own)
@@ -211,7 +211,7 @@ class AutopilotApp:
             return 0
         if self._fault_active:
             self._fault_active = False
-            self.core._event("Control cycle running again", mavlink.MAV_SEVERITY_WARNING)
+            self.core.announce("Control cycle running again", mavlink.MAV_SEVERITY_WARNING)
         self.can_port.broadcast(raw_command(out.esc_commands), PRIORITY_HIGH)
         self.cycles += 1
         self.last_cycle = out
@@ -239,7 +239,7 @@ class AutopilotApp:
         if not self._fault_active:
             self._fault_active = True
             log.error("control cycle failed: thrusters stopped, disarmed", exc_info=err)
-            self.core._event(f"Control fault ({name}): disarmed", mavlink.MAV_SEVERITY_CRITICAL)
+            self.core.announce(f"Control fault ({name}): disarmed", mavlink.MAV_SEVERITY_CRITICAL)
         else:
             log.debug("control cycle failed again: %s", err)
 
@@ -263,16 +263,16 @@ class AutopilotApp:
         self._echoes = []
         dets = [
             Detection(
-                d.stamp_s,
-                d.range_m,
-                d.bearing_rad,
-                d.strength,
-                d.pose.north_m,
-                d.pose.east_m,
-                d.pose.heading_rad,
-                c.range_sigma_m,
-                math.radians(c.bearing_sigma_deg),
-                d.pose.heading_sigma_rad,
+                stamp_s=d.stamp_s,
+                range_m=d.range_m,
+                bearing_rad=d.bearing_rad,
+                strength=d.strength,
+                own_north_m=d.pose.north_m,
+                own_east_m=d.pose.east_m,
+                own_heading_rad=d.pose.heading_rad,
+                range_sigma_m=c.range_sigma_m,
+                bearing_sigma_rad=math.radians(c.bearing_sigma_deg),
+                heading_sigma_rad=d.pose.heading_sigma_rad,
             )
             for d in found
         ]
@@ -312,7 +312,7 @@ class AutopilotApp:
         for e in self.contacts:
             if e.track_id not in self._announced:
                 self._announced.add(e.track_id)
-                self.core._event(
+                self.core.announce(
                     f"Contact {e.track_id}: {e.distance_m:.0f} m, {math.degrees(e.bearing_rad) % 360:.0f} deg"
                 )
 
@@ -323,7 +323,7 @@ class AutopilotApp:
             return
         if not self._failsafe_active:
             self._failsafe_active = True
-            self.core._event("AHRS lost: thrusters stopped", mavlink.MAV_SEVERITY_CRITICAL)
+            self.core.announce("AHRS lost: thrusters stopped", mavlink.MAV_SEVERITY_CRITICAL)
         if now - self._last_zero_wall_s >= 0.05:
             self._last_zero_wall_s = now
             self.can_port.broadcast(raw_command([0] * ESC_COUNT), PRIORITY_HIGH)
@@ -364,7 +364,7 @@ class AutopilotApp:
         self.missions.changed = False
         self._persist_mission()
         self.core.set_track(self.missions.track())
-        self.core._event(f"Mission: {max(0, len(self.missions.items) - 1)} items")
+        self.core.announce(f"Mission: {max(0, len(self.missions.items) - 1)} items")
 
     def _param(self, msg: Any, channel: Any) -> None:
         kind = msg.get_type()
@@ -387,13 +387,13 @@ class AutopilotApp:
             spec = parameters.BY_NAME.get(name)
             if spec is None:
                 self._reject("param_unknown")
-                self.core._event(f"Param {name} unknown", mavlink.MAV_SEVERITY_WARNING)
+                self.core.announce(f"Param {name} unknown", mavlink.MAV_SEVERITY_WARNING)
                 return
             try:
                 new = parameters.with_value(self.config, spec, float(msg.param_value))
             except parameters.ParamError as err:
                 self._reject("param_range")
-                self.core._event(str(err), mavlink.MAV_SEVERITY_WARNING)
+                self.core.announce(str(err), mavlink.MAV_SEVERITY_WARNING)
                 new = self.config
             else:
                 self.config = new

@@ -214,7 +214,8 @@ class VehicleCore:
         return max(-reach, min(reach, along))
 
     # ---- events -------------------------------------------------------------------------------
-    def _event(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
+    def announce(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
+        """An event for the ground stations (STATUSTEXT, 50 characters) and the log."""
         log.info("%s", text)
         self.events.append((severity, text[:50]))
 
@@ -230,7 +231,7 @@ class VehicleCore:
         if not arm:
             if self.armed:
                 self.armed = False
-                self._event("Disarmed")
+                self.announce("Disarmed")
             return mavlink.MAV_RESULT_ACCEPTED, ""
         if self.armed:
             return mavlink.MAV_RESULT_ACCEPTED, ""
@@ -240,7 +241,7 @@ class VehicleCore:
             return mavlink.MAV_RESULT_DENIED, "Arm: navigation not healthy"
         self.armed = True
         self.controller.reset(*self._body_velocity())
-        self._event("Armed")
+        self.announce("Armed")
         return mavlink.MAV_RESULT_ACCEPTED, ""
 
     def _body_velocity(self) -> tuple[float, float, float]:
@@ -267,7 +268,7 @@ class VehicleCore:
         self.yaw_target_rad = None
         if mode == Mode.AUTO and o is not None:
             self._start_track(self.start_index)
-        self._event(f"Mode {mode.name}")
+        self.announce(f"Mode {mode.name}")
         return mavlink.MAV_RESULT_ACCEPTED, ""
 
     def _for_us(self, msg: mavlink.MAVLink_message) -> bool:
@@ -294,7 +295,7 @@ class VehicleCore:
                 return []
             _, reason = self.set_mode(int(msg.custom_mode))
             if reason:
-                self._event(reason, mavlink.MAV_SEVERITY_WARNING)
+                self.announce(reason, mavlink.MAV_SEVERITY_WARNING)
             return []
         if kind in ("SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET"):
             if not self._for_us(msg):
@@ -323,7 +324,7 @@ class VehicleCore:
             self.external = sp
             if self._guided_holding:
                 self._guided_holding = False
-                self._event("GUIDED: setpoints resumed")
+                self.announce("GUIDED: setpoints resumed")
             return []
         if kind == "MANUAL_CONTROL":
             if msg.target != self.params.system_id:
@@ -389,7 +390,7 @@ class VehicleCore:
         else:
             result, reason = mavlink.MAV_RESULT_UNSUPPORTED, f"Command {cmd} unsupported"
         if reason:
-            self._event(reason, mavlink.MAV_SEVERITY_WARNING)
+            self.announce(reason, mavlink.MAV_SEVERITY_WARNING)
         return mavlink.MAVLink_command_ack_message(
             cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
         )
@@ -419,7 +420,7 @@ class VehicleCore:
         motion = OwnMotion(own.north_m, own.east_m, own.heading_rad, own.speed_mps, own.yaw_rate_radps)
         cmd = self.avoidance.step(now_s, motion, g.course_rad, g.speed_mps, goal, g.cross_track_m, threats)
         for text in self.avoidance.events:
-            self._event(text)
+            self.announce(text)
         self.avoidance.events.clear()
         return cmd
 
@@ -462,16 +463,16 @@ class VehicleCore:
         wrench = np.zeros(3)
         if self.mode in (Mode.AUTO, Mode.GUIDED, Mode.POSHOLD) and not own.healthy:
             # No position: fall back to heading hold at zero speed, as ArduSub drops to a non-GPS mode.
-            self._event("Navigation lost: STABILIZE", mavlink.MAV_SEVERITY_CRITICAL)
+            self.announce("Navigation lost: STABILIZE", mavlink.MAV_SEVERITY_CRITICAL)
             self.mode = Mode.STABILIZE
             self.hold = HoldTarget(own.north_m, own.east_m, own.heading_rad)
         if self.mode == Mode.AUTO and self.guidance is not None:
             g = self.guidance.step(own.north_m, own.east_m, self.cruise_speed_mps)
             for i in g.reached:
                 self.reached.append(i)
-                self._event(f"Reached turn point {i + 1}")
+                self.announce(f"Reached turn point {i + 1}")
                 if self.guidance.complete:
-                    self._event("Track complete: holding")
+                    self.announce("Track complete: holding")
                     last = self.track[-1]
                     self.hold = HoldTarget(last[0], last[1], own.heading_rad)
             if g.complete:
@@ -496,7 +497,7 @@ class VehicleCore:
                     else self.params.failsafe.attitude_setpoint_timeout_s
                 )
                 if now_s - sp.stamp_s > limit:
-                    self._event("GUIDED: setpoint timeout, holding", mavlink.MAV_SEVERITY_WARNING)
+                    self.announce("GUIDED: setpoint timeout, holding", mavlink.MAV_SEVERITY_WARNING)
                     self._guided_holding = True
                     self.external = None
                     self.hold = HoldTarget(own.north_m, own.east_m, own.heading_rad)

@@ -48,7 +48,7 @@ from estimation.angles import wrap
 from estimation.coverage import SectorCoverage
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Detection:
     """One sonar return, stamped with the own-ship pose at ping time."""
 

@@ -14,7 +14,18 @@ def test_information_form_equals_the_covariance_form():
     truth = [np.array([100.0 - 0.5 * t, 20.0 + 0.3 * t, -0.5, 0.3]) for t in times]
     own = [np.array([1.0 * t, 0.0, 1.0, 0.0]) for t in times]
     dets = [
-        Detection(t, 0.0, 0.0, 1.0, o[0], o[1], 0.1, 0.3, math.radians(1.0), math.radians(0.2))
+        Detection(
+            stamp_s=t,
+            range_m=0.0,
+            bearing_rad=0.0,
+            strength=1.0,
+            own_north_m=o[0],
+            own_east_m=o[1],
+            own_heading_rad=0.1,
+            range_sigma_m=0.3,
+            bearing_sigma_rad=math.radians(1.0),
+            heading_sigma_rad=math.radians(0.2),
+        )
         for t, o in zip(times, own, strict=True)
     ]
     P0 = np.diag([4.0, 4.0, 1.0, 1.0])
@@ -32,7 +43,20 @@ def test_information_form_equals_the_covariance_form():
 def test_missed_scans_add_no_information():
     t = [0.0, 3.0]
     x = [np.array([50.0, 0.0, 0.0, 0.0])] * 2
-    d = [Detection(s, 0, 0, 1, 0, 0, 0, 0.3, 0.02) for s in t]
+    d = [
+        Detection(
+            stamp_s=s,
+            range_m=0,
+            bearing_rad=0,
+            strength=1,
+            own_north_m=0,
+            own_east_m=0,
+            own_heading_rad=0,
+            range_sigma_m=0.3,
+            bearing_sigma_rad=0.02,
+        )
+        for s in t
+    ]
     P0 = np.eye(4)
     no_info = information_recursion(x, d, t, P0, 0.02, p_detect=0.0)[-1]
     F, Q = transition(3.0, 0.02)

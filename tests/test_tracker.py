@@ -29,7 +29,18 @@ NOWHERE = SectorCoverage(0.0, 0.0, 0.0, 0.0, math.pi, 0.0)
 
 
 def det(r, b, *, t=0.0, own=(0.0, 0.0, 0.0), sr=0.5, sb=ONE_DEG):
-    return Detection(t, r, b, 1.0, own[0], own[1], own[2], sr, sb, 0.0)
+    return Detection(
+        stamp_s=t,
+        range_m=r,
+        bearing_rad=b,
+        strength=1.0,
+        own_north_m=own[0],
+        own_east_m=own[1],
+        own_heading_rad=own[2],
+        range_sigma_m=sr,
+        bearing_sigma_rad=sb,
+        heading_sigma_rad=0.0,
+    )
 
 
 def test_measurement_and_jacobian_by_hand():

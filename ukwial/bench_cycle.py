@@ -69,16 +69,16 @@ def measure(n: int, seconds: float, seed: int) -> dict[str, Any]:
                 dn, de = p[0] - me[0], p[1] - me[1]
                 dets.append(
                     Detection(
-                        t,
-                        math.hypot(dn, de) + rng.normal(0, 0.3),
-                        math.atan2(de, dn) + rng.normal(0, math.radians(1.0)),
-                        1.0,
-                        me[0],
-                        me[1],
-                        0.0,
-                        0.3,
-                        math.radians(1.0),
-                        math.radians(0.2),
+                        stamp_s=t,
+                        range_m=math.hypot(dn, de) + rng.normal(0, 0.3),
+                        bearing_rad=math.atan2(de, dn) + rng.normal(0, math.radians(1.0)),
+                        strength=1.0,
+                        own_north_m=me[0],
+                        own_east_m=me[1],
+                        own_heading_rad=0.0,
+                        range_sigma_m=0.3,
+                        bearing_sigma_rad=math.radians(1.0),
+                        heading_sigma_rad=math.radians(0.2),
                     )
                 )
             s0 = time.perf_counter()

@@ -84,16 +84,16 @@ def detect(truth: np.ndarray, own: np.ndarray, t: float, sc: BenchScenario, rng)
         return None
     noisy_b = b + rng.normal(0, sc.bearing_sigma_rad) + rng.normal(0, sc.heading_sigma_rad)
     return Detection(
-        t,
-        r + rng.normal(0, sc.range_sigma_m),
-        wrap(noisy_b),
-        1.0,
-        own[0],
-        own[1],
-        0.0,
-        sc.range_sigma_m,
-        sc.bearing_sigma_rad,
-        sc.heading_sigma_rad,
+        stamp_s=t,
+        range_m=r + rng.normal(0, sc.range_sigma_m),
+        bearing_rad=wrap(noisy_b),
+        strength=1.0,
+        own_north_m=own[0],
+        own_east_m=own[1],
+        own_heading_rad=0.0,
+        range_sigma_m=sc.range_sigma_m,
+        bearing_sigma_rad=sc.bearing_sigma_rad,
+        heading_sigma_rad=sc.heading_sigma_rad,
     )
 
 
@@ -102,16 +102,16 @@ def clutter(own: np.ndarray, t: float, sc: BenchScenario, rng) -> list[Detection
     for _ in range(rng.poisson(sc.clutter_per_scan)):
         out.append(
             Detection(
-                t,
-                rng.uniform(5.0, sc.max_range_m),
-                rng.uniform(-sc.half_sector_rad, sc.half_sector_rad),
-                0.5,
-                own[0],
-                own[1],
-                0.0,
-                sc.range_sigma_m,
-                sc.bearing_sigma_rad,
-                sc.heading_sigma_rad,
+                stamp_s=t,
+                range_m=rng.uniform(5.0, sc.max_range_m),
+                bearing_rad=rng.uniform(-sc.half_sector_rad, sc.half_sector_rad),
+                strength=0.5,
+                own_north_m=own[0],
+                own_east_m=own[1],
+                own_heading_rad=0.0,
+                range_sigma_m=sc.range_sigma_m,
+                bearing_sigma_rad=sc.bearing_sigma_rad,
+                heading_sigma_rad=sc.heading_sigma_rad,
             )
         )
     return out
@@ -205,16 +205,16 @@ def bound(sc: BenchScenario, truth: list[np.ndarray]) -> list[np.ndarray]:
         dn, de = x[0] - o[0], x[1] - o[1]
         dets.append(
             Detection(
-                t,
-                math.hypot(dn, de),
-                math.atan2(de, dn),
-                1,
-                o[0],
-                o[1],
-                0.0,
-                sc.range_sigma_m,
-                sc.bearing_sigma_rad,
-                sc.heading_sigma_rad,
+                stamp_s=t,
+                range_m=math.hypot(dn, de),
+                bearing_rad=math.atan2(de, dn),
+                strength=1,
+                own_north_m=o[0],
+                own_east_m=o[1],
+                own_heading_rad=0.0,
+                range_sigma_m=sc.range_sigma_m,
+                bearing_sigma_rad=sc.bearing_sigma_rad,
+                heading_sigma_rad=sc.heading_sigma_rad,
             )
         )
     _, P0 = initial_state(dets[0], Tracker().params.initial_speed_sigma_mps)
@@ -325,16 +325,16 @@ def many_contacts(n: int, scans: int, rng) -> list[list[Detection]]:
             dn, de = x[0] - own[0], x[1] - own[1]
             dets.append(
                 Detection(
-                    t,
-                    math.hypot(dn, de) + rng.normal(0, 0.3),
-                    math.atan2(de, dn) + rng.normal(0, math.radians(1.0)),
-                    1.0,
-                    own[0],
-                    own[1],
-                    0.0,
-                    0.3,
-                    math.radians(1.0),
-                    math.radians(0.2),
+                    stamp_s=t,
+                    range_m=math.hypot(dn, de) + rng.normal(0, 0.3),
+                    bearing_rad=math.atan2(de, dn) + rng.normal(0, math.radians(1.0)),
+                    strength=1.0,
+                    own_north_m=own[0],
+                    own_east_m=own[1],
+                    own_heading_rad=0.0,
+                    range_sigma_m=0.3,
+                    bearing_sigma_rad=math.radians(1.0),
+                    heading_sigma_rad=math.radians(0.2),
                 )
             )
         out.append(dets)

@@ -304,16 +304,16 @@ def _scan_slice(
 
     def det(r: float, b: float, strength: float) -> Detection:
         return Detection(
-            t,
-            r,
-            b,
-            strength,
-            own.north_m,
-            own.east_m,
-            own.heading_rad,
-            sonar.range_sigma_m,
-            sonar.bearing_sigma_rad,
-            sonar.heading_sigma_rad,
+            stamp_s=t,
+            range_m=r,
+            bearing_rad=b,
+            strength=strength,
+            own_north_m=own.north_m,
+            own_east_m=own.east_m,
+            own_heading_rad=own.heading_rad,
+            range_sigma_m=sonar.range_sigma_m,
+            bearing_sigma_rad=sonar.bearing_sigma_rad,
+            heading_sigma_rad=sonar.heading_sigma_rad,
         )
 
     for x in xs.values():
