@@ -13,7 +13,7 @@ from autopilot.avoidance.params import AvoidanceParams
 from autopilot.avoidance.registry import METHODS
 from autopilot.avoidance.types import Command, Limits, OwnMotion, Phase, Situation, Threat, track_command
 from sitl.scenario import Scenario, packaged_scenario
-from ukwial.encounter import run_encounter
+from ukwial.lab.encounter import run_encounter
 
 P1 = Encounter(200.0, math.radians(45.0), 1.0, math.radians(270.0))
 

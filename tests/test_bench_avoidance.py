@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from sitl.contacts import ContactSpec
-from ukwial.campaign import KINDS, draw, one, one_recorded, summarise, table
-from ukwial.optimal import solve
+from ukwial.lab.campaign import KINDS, draw, one, one_recorded, summarise, table
+from ukwial.lab.optimal import solve
 
 
 def _guess(bulge_east: float, length: float = 400.0):

@@ -1,6 +1,6 @@
 """``ukwial bench cycle`` on a short run: it tracks what it places and reports every figure it names."""
 
-from ukwial.bench_cycle import measure, measure_plans
+from ukwial.lab.bench_cycle import measure, measure_plans
 
 
 def test_cycle_bench_tracks_its_contacts_and_reports_percentiles():

@@ -3,7 +3,7 @@
 import math
 
 from drivers import strict_json
-from ukwial.bench_tracking import run_tracking_bench
+from ukwial.lab.bench_tracking import run_tracking_bench
 
 
 def test_tracking_bench_smoke(tmp_path):

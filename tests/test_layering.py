@@ -79,3 +79,12 @@ def test_method_names_appear_only_in_the_registry():
             # "none" is also the side of a plan that keeps the track course: not checked.
             named = {m for m in METHODS if m != "none" and (f'"{m}"' in text or f"'{m}'" in text)}
             assert not named, f"{path.relative_to(ROOT)} names {named}"
+
+
+def test_the_lab_is_apart_from_the_wiring():
+    """ukwial/ wires the vehicle; ukwial/lab/ measures it. Only the CLI and the demo reach into the lab."""
+    for path in (ROOT / "ukwial").glob("*.py"):
+        if path.name in ("cli.py", "demo.py"):
+            continue
+        lab = {m for m in modules(path) if m.startswith("ukwial.lab")}
+        assert not lab, f"{path.relative_to(ROOT)} imports {lab}"

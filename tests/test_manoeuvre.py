@@ -18,7 +18,7 @@ from autopilot.avoidance.rollout import rollout
 from autopilot.avoidance.types import Limits, OwnMotion, Phase, Threat
 from autopilot.plan_worker import PlanWorker
 from sitl.scenario import Scenario, packaged_scenario
-from ukwial.encounter import nominal_arrival, run_encounter
+from ukwial.lab.encounter import nominal_arrival, run_encounter
 
 P1 = Encounter(200.0, math.radians(45.0), 1.0, math.radians(270.0))
 

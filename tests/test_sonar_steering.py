@@ -13,7 +13,7 @@ from autopilot.sonar_steering import watch_centre
 from autopilot.vehicle import CoreParams, VehicleCore
 from estimation.navigation import OwnShip
 from estimation.tracker import ContactEstimate
-from ukwial.encounter import SyntheticSonar, _command, _coverage, _scan_slice
+from ukwial.lab.encounter import SyntheticSonar, _command, _coverage, _scan_slice
 
 
 def own(heading_deg, north=0.0, east=0.0):

@@ -53,7 +53,7 @@ def test_every_json_writer_goes_through_the_strict_encoder():
 
 
 def test_a_campaigns_files_read_with_a_strict_parser(tmp_path):
-    from ukwial.campaign import run_campaign
+    from ukwial.lab.campaign import run_campaign
 
     run_campaign(tmp_path, runs=2, seed0=0, workers=1)
     saved = strict_json.loads((tmp_path / "campaign.json").read_text())

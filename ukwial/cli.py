@@ -99,7 +99,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _cmd_campaign(args: argparse.Namespace) -> int:
-    from ukwial.campaign import run_campaign
+    from ukwial.lab.campaign import run_campaign
 
     summary = run_campaign(
         Path(args.out), runs=args.runs, seed0=args.seed, workers=args.workers, steer=args.steer
@@ -108,33 +108,33 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from ukwial.bench import run_loop_bench
+    from ukwial.lab.bench import run_loop_bench
 
     if args.what == "loop":
         run_loop_bench(Path(args.out), can=args.can, duration_s=args.duration)
         return 0
     if args.what == "tracking":
-        from ukwial.bench_tracking import run_tracking_bench
+        from ukwial.lab.bench_tracking import run_tracking_bench
 
         run_tracking_bench(Path(args.out), runs=args.runs, seed=args.seed)
         return 0
     if args.what == "covariance":
-        from ukwial.bench_covariance import run_covariance_bench
+        from ukwial.lab.bench_covariance import run_covariance_bench
 
         run_covariance_bench(Path(args.out), updates=args.updates)
         return 0
     if args.what == "avoidance":
-        from ukwial.bench_avoidance import run_avoidance_bench
+        from ukwial.lab.bench_avoidance import run_avoidance_bench
 
         run_avoidance_bench(Path(args.out), seeds=args.seeds, workers=args.workers)
         return 0
     if args.what == "cycle":
-        from ukwial.bench_cycle import run_cycle_bench
+        from ukwial.lab.bench_cycle import run_cycle_bench
 
         run_cycle_bench(Path(args.out))
         return 0
     if args.what == "mavlink":
-        from ukwial.bench import run_mavlink_bench
+        from ukwial.lab.bench import run_mavlink_bench
 
         rates = tuple(float(r) for r in args.rates.split(","))
         run_mavlink_bench(Path(args.out), rates_hz=rates, seconds=args.seconds)

@@ -222,8 +222,8 @@ def run_demo(scenario_path: str | None, out: Path, config_path: str | None = Non
     summary = summarise(loop, wall)
     summary["plots"] = plot(loop, out)
     if scenario.contacts:
-        from ukwial import demo_encounter
-        from ukwial.encounter import nominal_arrival
+        from ukwial.lab import demo_encounter
+        from ukwial.lab.encounter import nominal_arrival
 
         d_b = config.avoidance.safe_distance_m
         # The undisturbed run: the same model and controller without contacts (bus-free, 50 Hz).

@@ -1,14 +1,14 @@
 """``ukwial bench avoidance``: every method on the reference encounters, against a numerical optimum.
 
 Encounters P1-P5 (shared/UKWIAL-MODEL.md) and the paper's manoeuvring contact (``pm``), each run on
-the SITL's 3-DOF model with the autopilot's controller (``ukwial.encounter``):
+the SITL's 3-DOF model with the autopilot's controller (``ukwial.lab.encounter``):
 
 - truth-fed, for every method: ``constrained`` (ours), ``paper`` (the seed's rule: no lead
   compensation, mirrored return), ``paper_lead`` (lead compensation, mirrored return), ``fixed30``
   and ``none``;
 - with the tracker in the loop (synthetic sector-scan detections with noise, misses and clutter),
   ours over several seeds;
-- ``optimal``: CasADi/IPOPT minimum time of the kinematic reduction (``ukwial.optimal``).
+- ``optimal``: CasADi/IPOPT minimum time of the kinematic reduction (``ukwial.lab.optimal``).
 
 Time loss is measured against the same run without contacts (the optimum: against the track length
 at cruise). Writes ``DIR/avoidance.json`` and ``DIR/avoidance.png``.
@@ -27,7 +27,7 @@ from autopilot.avoidance.params import AvoidanceParams
 from autopilot.avoidance.registry import METHODS as REGISTRY
 from drivers import strict_json
 from sitl.scenario import Scenario, packaged_scenario
-from ukwial.encounter import EncounterResult, nominal_arrival, run_encounter
+from ukwial.lab.encounter import EncounterResult, nominal_arrival, run_encounter
 
 
 @dataclass(frozen=True)
@@ -80,7 +80,7 @@ def _job(job: tuple[Reference, str, str, int, float]) -> dict[str, Any]:
 
 
 def _optimal(ref: Reference) -> tuple[dict[str, Any], EncounterResult, Any]:
-    from ukwial.optimal import solve
+    from ukwial.lab.optimal import solve
 
     sc = _scenario(ref)
     ours = run_encounter(sc, _params(ref, OURS, 0.0), keep_series=True)

@@ -3,7 +3,7 @@
 Each run draws an encounter type (head-on, crossing from starboard or port, overtaking, parallel
 closing, 2-5 simultaneous contacts, a manoeuvring contact), its geometry, D_b and the sonar's
 detection probability and clutter from its own seed, then runs the autopilot's avoidance with the
-tracker in the loop (``ukwial.encounter``, synthetic sector-scan detections). Contacts on collision
+tracker in the loop (``ukwial.lab.encounter``, synthetic sector-scan detections). Contacts on collision
 courses are placed where the sonar's +-60 deg sector can see them: a contact that stays abaft the
 sector's edge is never detected by this sonar, which no avoidance method can fix.
 
@@ -29,7 +29,7 @@ from autopilot.sonar_steering import DEFAULT_STEERING
 from drivers import strict_json
 from sitl.contacts import ContactSpec, Manoeuvre
 from sitl.scenario import Scenario, SimSpec, TrackSpec, VehicleStart
-from ukwial.encounter import SyntheticSonar, nominal_arrival, run_encounter
+from ukwial.lab.encounter import SyntheticSonar, nominal_arrival, run_encounter
 
 KINDS = (
     "head_on",

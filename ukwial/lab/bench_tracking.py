@@ -363,7 +363,7 @@ def run_tracking_bench(
     rng = np.random.default_rng(seed)
     # "ours": the default filter (the IMM); the others by name, "ours_ekf" and so on.
     timing: dict[str, dict[str, float | None]] = {"ours": {}, "stonesoup": {}}
-    from ukwial import bench_stonesoup
+    from ukwial.lab import bench_stonesoup
 
     others = {k: TrackerParams(filter=k) for k in ("ekf", "ukf", "imm") if k != TrackerParams().filter}
     for k in others:
@@ -544,7 +544,7 @@ def manoeuvring_contact(runs: int, seed: int, params: TrackerParams) -> dict[str
 def accuracy_against_stonesoup(runs: int, seed: int) -> dict[str, Any]:
     """The clean runs' detections through both trackers: mean GOSPA per scan after convergence, and the
     position RMSE of the track nearest the truth."""
-    from ukwial import bench_stonesoup
+    from ukwial.lab import bench_stonesoup
 
     sc = BenchScenario()
     ours_g, ss_g, ours_e, ss_e = [], [], [], []
