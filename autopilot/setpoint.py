@@ -1,8 +1,9 @@
-"""The guidance/avoidance -> control link, carried as real pymavlink messages.
+"""The setpoints control follows, and the MAVLink messages that carry them at the edge.
 
 ``SET_POSITION_TARGET_LOCAL_NED`` (forward velocity plus yaw or yaw rate, the form ArduSub honours in
-GUIDED) and ``SET_ATTITUDE_TARGET`` (heading quaternion). The onboard guidance builds the same
-message objects a companion computer sends, and control consumes both through :func:`from_mavlink`.
+GUIDED) and ``SET_ATTITUDE_TARGET`` (heading quaternion) from a ground station or companion computer
+become a :class:`Setpoint` through :func:`from_mavlink`; the onboard guidance makes the same
+:class:`Setpoint` directly (:func:`body_velocity`), checked the same way.
 """
 
 from __future__ import annotations
@@ -95,6 +96,27 @@ def _finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
+def _check_velocity(vx: float, vy: float, heading: float | None, rate: float | None) -> None:
+    if not _finite(vx, vy, *(v for v in (heading, rate) if v is not None)):
+        raise SetpointError("non-finite field")
+    if math.hypot(vx, vy) > 5.0 or (rate is not None and abs(rate) > 2.0):
+        raise SetpointError("velocity or yaw rate out of range")
+
+
+def body_velocity(
+    stamp_s: float, *, surge_mps: float, heading_rad: float | None = None, yaw_rate_radps: float | None = None
+) -> Setpoint:
+    """The onboard guidance's setpoint, handed to control directly: what :func:`from_mavlink` makes of
+    the :func:`velocity_setpoint` message with the same fields, checked the same way."""
+    vx, vy = float(surge_mps), 0.0
+    heading = None if heading_rad is None else float(heading_rad)
+    rate = None if yaw_rate_radps is None else float(yaw_rate_radps)
+    _check_velocity(vx, vy, heading, rate)
+    return Setpoint(
+        stamp_s=stamp_s, kind="velocity", vx_mps=vx, vy_mps=vy, heading_rad=heading, yaw_rate_radps=rate
+    )
+
+
 def from_mavlink(msg: mavlink.MAVLink_message, stamp_s: float) -> Setpoint:
     """Turn a setpoint message into a :class:`Setpoint`; raises :class:`SetpointError` if unusable."""
     src = msg.get_srcSystem() if hasattr(msg, "get_srcSystem") else 0
@@ -113,10 +135,7 @@ def from_mavlink(msg: mavlink.MAVLink_message, stamp_s: float) -> Setpoint:
             raise SetpointError(f"frame {frame} not supported (LOCAL_NED or BODY frames)")
         heading = None if mask & IGNORE_YAW else float(msg.yaw)
         rate = None if mask & IGNORE_YAW_RATE else float(msg.yaw_rate)
-        if not _finite(vx, vy, *(v for v in (heading, rate) if v is not None)):
-            raise SetpointError("non-finite field")
-        if math.hypot(vx, vy) > 5.0 or (rate is not None and abs(rate) > 2.0):
-            raise SetpointError("velocity or yaw rate out of range")
+        _check_velocity(vx, vy, heading, rate)
         return Setpoint(
             stamp_s=stamp_s,
             kind="velocity",

@@ -70,3 +70,28 @@ def watch_centre(
     # Nearest the leg's preferred centre first (then the bow), so that argmax breaks ties towards it.
     order = np.lexsort((np.abs(centres), np.abs(centres - preferred)))
     return float(centres[order][int(np.argmax(score[order]))])
+
+
+def sector_centre(
+    steer: str,
+    heading_rad: float,
+    leg_rad: float | None,
+    contacts: Iterable[ContactEstimate],
+    half_sector_rad: float,
+    range_m: float,
+) -> float:
+    """Where the sonar's sector should look, off the bow. "track": along the leg being followed in
+    AUTO (``leg_rad`` off the bow: contacts that threaten the track come from there, whichever way
+    avoidance has turned the bow), else dead ahead. "watch": the bow in the sector, turned towards
+    the confirmed contacts that close, and as far as they leave free towards the leg in AUTO
+    (``watch_centre``). "bow": dead ahead."""
+    if steer == "bow":
+        return 0.0
+    if steer == "watch":
+        return watch_centre(heading_rad, contacts, half_sector_rad, range_m, leg_rad=leg_rad)
+    if leg_rad is None:
+        return 0.0
+    # The bow stays inside the sector (5 deg in): turned far off the track by avoidance, the
+    # vehicle must still see where it is going.
+    reach = max(0.0, half_sector_rad - math.radians(5.0))
+    return max(-reach, min(reach, leg_rad))

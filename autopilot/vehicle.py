@@ -1,9 +1,9 @@
 """The vehicle core: modes, arming, setpoints, and one control cycle from navigation to thruster commands.
 
 No clock, no sockets: the shell passes the vehicle time (the AHRS timestamp) and the MAVLink messages
-it received, and sends what comes back. Guidance in AUTO produces the same
-``SET_POSITION_TARGET_LOCAL_NED`` objects a companion computer sends in GUIDED, and both reach control
-through :func:`autopilot.setpoint.from_mavlink`.
+it received (``autopilot.commands``), and sends what comes back. Guidance in AUTO hands control a
+:class:`autopilot.setpoint.Setpoint`, the same one a companion computer's SET_POSITION_TARGET_LOCAL_NED
+gives in GUIDED; MAVLink is decoded at the edge.
 """
 
 from __future__ import annotations
@@ -16,24 +16,23 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from autopilot import commands
 from autopilot.allocation import Allocation, Allocator
 from autopilot.avoidance.manoeuvre import Avoidance
 from autopilot.avoidance.params import AvoidanceParams
 from autopilot.avoidance.threats import threats_from
 from autopilot.avoidance.types import Command, Limits, OwnMotion
+from autopilot.commands import PilotInput
 from autopilot.control import Controller, ControlParams, Demand
 from autopilot.guidance import GuidanceOutput, GuidanceParams, TrackGuidance, leg_geometry
 from autopilot.modes import MODES, Mode
-from autopilot.setpoint import Setpoint, SetpointError, from_mavlink, velocity_setpoint
-from autopilot.sonar_steering import watch_centre
+from autopilot.setpoint import Setpoint, body_velocity
+from autopilot.sonar_steering import sector_centre
 from drivers.thrusters import ESC_COUNT, ThrusterLayout, thrust_to_command
-from estimation.angles import wrap
 from estimation.navigation import OwnShip
 from estimation.tracker import ContactEstimate
 
 log = logging.getLogger(__name__)
-
-ARM_FORCE_MAGIC = 21196
 
 
 @dataclass(frozen=True)
@@ -83,33 +82,6 @@ class HoldTarget:
     heading_rad: float
 
 
-@dataclass
-class PilotInput:
-    stamp_s: float
-    x: float  # -1..1 forward
-    y: float  # -1..1 starboard
-    r: float  # -1..1 yaw right
-
-
-def command_long_from_int(m: mavlink.MAVLink_command_int_message) -> mavlink.MAVLink_command_long_message:
-    """COMMAND_INT carries the same commands with x, y as integers (degE7 or local)."""
-    out = mavlink.MAVLink_command_long_message(
-        m.target_system,
-        m.target_component,
-        m.command,
-        0,
-        m.param1,
-        m.param2,
-        m.param3,
-        m.param4,
-        float(m.x),
-        float(m.y),
-        m.z,
-    )
-    out._header = m._header  # keep the sender's ids for the acknowledgement
-    return out
-
-
 class VehicleCore:
     """Mode logic and the control cycle; see module docstring."""
 
@@ -135,7 +107,7 @@ class VehicleCore:
         self.reached: list[int] = []
         self.rejected: Counter[str] = Counter()
         self.last_stamp_s: float | None = None
-        self._guided_holding = False
+        self.guided_holding = False
 
     # ---- configuration and mission --------------------------------------------------------------
     def apply_params(self, params: CoreParams) -> None:
@@ -154,7 +126,7 @@ class VehicleCore:
         self.track = list(points)
         if self.mode == Mode.AUTO:
             if self.track and self.own is not None:
-                self._start_track(0)
+                self.start_track(0)
             else:
                 self.guidance = None
                 self.hold = None
@@ -164,11 +136,11 @@ class VehicleCore:
         if not 0 <= index < len(self.track):
             return False
         if self.mode == Mode.AUTO and self.own is not None:
-            self._start_track(index)
+            self.start_track(index)
         self.start_index = index
         return True
 
-    def _start_track(self, index: int) -> None:
+    def start_track(self, index: int) -> None:
         o = self.own
         assert o is not None
         self.guidance = TrackGuidance(self.track, (o.north_m, o.east_m), self.params.guidance, index=index)
@@ -190,13 +162,7 @@ class VehicleCore:
         half_sector_rad: float = math.radians(60.0),
         range_m: float = 120.0,
     ) -> float:
-        """Where the sonar's sector should look, off the bow. "track": along the leg being followed
-        in AUTO (contacts that threaten the track come from there, whichever way avoidance has turned
-        the bow), else dead ahead. "watch": the bow in the sector, turned towards the confirmed
-        contacts that close (``autopilot.sonar_steering``), and as far as they leave free towards
-        the leg in AUTO. "bow": dead ahead."""
-        if steer == "bow":
-            return 0.0
+        """Where the sonar's sector should look, off the bow (``autopilot.sonar_steering.sector_centre``)."""
         index = self.active_index
         along: float | None = None
         if index is not None and self.guidance is not None:
@@ -204,14 +170,7 @@ class VehicleCore:
             goal = self.guidance.points[index]
             course = math.atan2(goal[1] - start[1], goal[0] - start[0])
             along = math.remainder(course - own.heading_rad, 2 * math.pi)
-        if steer == "watch":
-            return watch_centre(own.heading_rad, self.contacts, half_sector_rad, range_m, leg_rad=along)
-        if along is None:
-            return 0.0
-        # The bow stays inside the sector (5 deg in): turned far off the track by avoidance, the
-        # vehicle must still see where it is going.
-        reach = max(0.0, half_sector_rad - math.radians(5.0))
-        return max(-reach, min(reach, along))
+        return sector_centre(steer, own.heading_rad, along, self.contacts, half_sector_rad, range_m)
 
     # ---- events -------------------------------------------------------------------------------
     def announce(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
@@ -264,136 +223,16 @@ class VehicleCore:
         o = self.own
         self.hold = HoldTarget(o.north_m, o.east_m, o.heading_rad) if o is not None else None
         self.external = None
-        self._guided_holding = False
+        self.guided_holding = False
         self.yaw_target_rad = None
         if mode == Mode.AUTO and o is not None:
-            self._start_track(self.start_index)
+            self.start_track(self.start_index)
         self.announce(f"Mode {mode.name}")
         return mavlink.MAV_RESULT_ACCEPTED, ""
 
-    def _for_us(self, msg: mavlink.MAVLink_message) -> bool:
-        target = getattr(msg, "target_system", 0)
-        comp = getattr(msg, "target_component", 0)
-        ok = target in (0, self.params.system_id) and comp in (0, self.params.component_id)
-        if not ok:
-            self.rejected["other_target"] += 1
-        return ok
-
     def handle(self, msg: mavlink.MAVLink_message, now_s: float) -> list[mavlink.MAVLink_message]:
-        """Act on one received message; return the replies to send."""
-        kind = msg.get_type()
-        if kind == "COMMAND_INT":
-            msg = command_long_from_int(msg)
-            kind = "COMMAND_LONG"
-        if kind == "COMMAND_LONG":
-            if not self._for_us(msg):
-                return []
-            return [self._command(msg)]
-        if kind == "SET_MODE":
-            if msg.target_system != self.params.system_id:
-                self.rejected["other_target"] += 1
-                return []
-            _, reason = self.set_mode(int(msg.custom_mode))
-            if reason:
-                self.announce(reason, mavlink.MAV_SEVERITY_WARNING)
-            return []
-        if kind in ("SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET"):
-            if not self._for_us(msg):
-                return []
-            if self.mode != Mode.GUIDED:
-                self.rejected["setpoint_not_guided"] += 1
-                return []
-            try:
-                sp = from_mavlink(msg, now_s)
-            except SetpointError as err:
-                self.rejected["bad_setpoint"] += 1
-                log.debug("setpoint rejected: %s", err)
-                return []
-            if sp.kind == "attitude" and self.external is not None and self.external.kind == "velocity":
-                # An attitude target steers; the velocity part of the last velocity target still holds.
-                sp = Setpoint(
-                    stamp_s=now_s,
-                    kind="attitude",
-                    vx_mps=self.external.vx_mps,
-                    vy_mps=self.external.vy_mps,
-                    body_frame=self.external.body_frame,
-                    heading_rad=sp.heading_rad,
-                    yaw_rate_radps=sp.yaw_rate_radps,
-                    source_system=sp.source_system,
-                )
-            self.external = sp
-            if self._guided_holding:
-                self._guided_holding = False
-                self.announce("GUIDED: setpoints resumed")
-            return []
-        if kind == "MANUAL_CONTROL":
-            if msg.target != self.params.system_id:
-                self.rejected["other_target"] += 1
-                return []
-            vals = [float(msg.x), float(msg.y), float(msg.r)]
-            if not all(math.isfinite(v) and abs(v) <= 1000 for v in vals):
-                self.rejected["bad_manual_control"] += 1
-                return []
-            self.pilot = PilotInput(now_s, vals[0] / 1000.0, vals[1] / 1000.0, vals[2] / 1000.0)
-            return []
-        return []
-
-    def _command(self, msg: mavlink.MAVLink_command_long_message) -> mavlink.MAVLink_message:
-        cmd = int(msg.command)
-        params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
-        reason = ""
-        if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-            p1 = params[0]
-            if p1 not in (0.0, 1.0):
-                result, reason = mavlink.MAV_RESULT_DENIED, "Arm: param1 must be 0 or 1"
-            else:
-                result, reason = self.arm(p1 == 1.0, force=params[1] == ARM_FORCE_MAGIC)
-        elif cmd == mavlink.MAV_CMD_DO_SET_MODE:
-            if not math.isfinite(params[1]) or params[1] != int(params[1]) or not int(params[0]) & 1:
-                result, reason = mavlink.MAV_RESULT_DENIED, "Mode: custom mode required"
-            else:
-                result, reason = self.set_mode(int(params[1]))
-        elif cmd == mavlink.MAV_CMD_DO_CHANGE_SPEED:
-            speed = params[1]
-            if not math.isfinite(speed) or not 0 < speed <= self.params.control.max_speed_mps:
-                result, reason = mavlink.MAV_RESULT_DENIED, "Speed out of range"
-            else:
-                self.cruise_speed_mps = float(speed)
-                result = mavlink.MAV_RESULT_ACCEPTED
-        elif cmd == mavlink.MAV_CMD_MISSION_START:
-            first = int(params[0]) if math.isfinite(params[0]) else -1
-            if not self.track:
-                result, reason = mavlink.MAV_RESULT_DENIED, "Mission start: no mission"
-            elif first not in (0, 1) and not self.set_current(first - 1):
-                result, reason = mavlink.MAV_RESULT_DENIED, f"Mission start: no item {first}"
-            else:
-                if first in (0, 1):
-                    self.start_index = 0
-                result, reason = self.set_mode(Mode.AUTO)
-                if result == mavlink.MAV_RESULT_ACCEPTED and self.own is not None:
-                    self._start_track(self.start_index)
-        elif cmd == mavlink.MAV_CMD_CONDITION_YAW:
-            angle, relative = params[0], params[3]
-            if not math.isfinite(angle) or not 0 <= angle <= 360 or self.own is None:
-                result, reason = mavlink.MAV_RESULT_DENIED, "Condition yaw: bad angle"
-            elif self.mode != Mode.GUIDED:
-                result, reason = mavlink.MAV_RESULT_TEMPORARILY_REJECTED, "Condition yaw: GUIDED only"
-            else:
-                direction = -1.0 if params[2] < 0 else 1.0
-                base = self.own.heading_rad if relative else 0.0
-                self.yaw_target_rad = wrap(
-                    base + direction * math.radians(angle) if relative else math.radians(angle)
-                )
-                if self.hold is not None:
-                    self.hold.heading_rad = self.yaw_target_rad
-                result = mavlink.MAV_RESULT_ACCEPTED
-        else:
-            result, reason = mavlink.MAV_RESULT_UNSUPPORTED, f"Command {cmd} unsupported"
-        if reason:
-            self.announce(reason, mavlink.MAV_SEVERITY_WARNING)
-        return mavlink.MAVLink_command_ack_message(
-            cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
-        )
+        """Act on one received message; return the replies to send (``autopilot.commands``)."""
+        return commands.handle(self, msg, now_s)
 
     # ---- the control cycle --------------------------------------------------------------------
     @staticmethod
@@ -480,13 +319,12 @@ class VehicleCore:
             else:
                 cross, leg = g.cross_track_m, g.leg_index
                 avoid = self._avoid(g, own, now_s)
-                msg = velocity_setpoint(
+                setpoint = body_velocity(
+                    now_s,
                     surge_mps=avoid.speed_mps,
                     heading_rad=avoid.heading_rad,
                     yaw_rate_radps=avoid.yaw_rate_radps,
-                    target_system=self.params.system_id,
                 )
-                setpoint = from_mavlink(msg, now_s)
                 demand = self._setpoint_demand(setpoint, own)
         elif self.mode == Mode.GUIDED:
             sp = self.external
@@ -498,7 +336,7 @@ class VehicleCore:
                 )
                 if now_s - sp.stamp_s > limit:
                     self.announce("GUIDED: setpoint timeout, holding", mavlink.MAV_SEVERITY_WARNING)
-                    self._guided_holding = True
+                    self.guided_holding = True
                     self.external = None
                     self.hold = HoldTarget(own.north_m, own.east_m, own.heading_rad)
                     sp = None

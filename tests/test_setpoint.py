@@ -5,7 +5,13 @@ import math
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot.setpoint import SetpointError, attitude_setpoint, from_mavlink, velocity_setpoint
+from autopilot.setpoint import (
+    SetpointError,
+    attitude_setpoint,
+    body_velocity,
+    from_mavlink,
+    velocity_setpoint,
+)
 
 
 def over_the_wire(msg):
@@ -72,3 +78,21 @@ def test_attitude_quaternion_heading():
 def test_unusable_setpoints_raise(msg):
     with pytest.raises(SetpointError):
         from_mavlink(msg, 0.0)
+
+
+@pytest.mark.parametrize(
+    "surge,heading,rate", [(1.0, 0.3, None), (0.5, None, -0.17), (1.3, -3.0, None), (0.0, 1.2345678901, None)]
+)
+def test_the_onboard_setpoint_is_what_control_reads_from_the_message(surge, heading, rate):
+    """AUTO hands control its setpoint directly: the same Setpoint, to the bit, as decoding the message."""
+    msg = velocity_setpoint(surge_mps=surge, heading_rad=heading, yaw_rate_radps=rate)
+    assert body_velocity(7.5, surge_mps=surge, heading_rad=heading, yaw_rate_radps=rate) == from_mavlink(
+        msg, 7.5
+    )
+
+
+def test_the_onboard_setpoint_is_checked_as_a_received_one():
+    with pytest.raises(SetpointError):
+        body_velocity(0.0, surge_mps=math.nan, heading_rad=0.0)
+    with pytest.raises(SetpointError):
+        body_velocity(0.0, surge_mps=1.0, yaw_rate_radps=3.0)
