@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from autopilot.avoidance.types import Phase
+from ukwial.lab.encounter import prediction_row
 
 
 def _truth_arrays(truth: list[dict[str, Any]], cid: int) -> dict[str, np.ndarray]:
@@ -62,17 +63,7 @@ def summary(
         if arrival_s is None or nominal_arrival_s is None
         else round(arrival_s - nominal_arrival_s, 2),
         "arrival_s": arrival_s,
-        "predicted": None
-        if predicted is None
-        else {
-            "time_loss_s": predicted.time_loss_s,
-            "cpa_m": {str(k): round(v, 2) for k, v in predicted.cpa_m.items()},
-            "heading_change_deg": predicted.heading_change_deg,
-            "side": predicted.side,
-            "hold_course_deg": None
-            if predicted.hold_course_rad is None
-            else round(math.degrees(predicted.hold_course_rad) % 360, 1),
-        },
+        "predicted": prediction_row(predicted),
     }
 
 

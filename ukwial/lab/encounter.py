@@ -17,7 +17,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.avoidance.params import AvoidanceParams
-from autopilot.avoidance.types import Phase
+from autopilot.avoidance.types import Phase, Prediction
 from autopilot.modes import Mode
 from autopilot.sonar_steering import DEFAULT_STEERING, STEERING
 from autopilot.vehicle import CoreParams, VehicleCore
@@ -118,6 +118,22 @@ def _truth_estimate(cid: int, x: np.ndarray, own: np.ndarray, t_s: float) -> Con
     return ContactEstimate(
         cid, t_s, *(float(v) for v in k), sigma=dict.fromkeys(KINEMATICS, 0.0), quality=1.0
     )
+
+
+def prediction_row(pred: Prediction | None) -> dict[str, Any] | None:
+    """A plan's prediction as the bench rows and the demo's summary report it."""
+    if pred is None:
+        return None
+    return {
+        "time_loss_s": pred.time_loss_s,
+        "cpa_m": {str(k): round(v, 2) for k, v in pred.cpa_m.items()},
+        "heading_change_deg": pred.heading_change_deg,
+        "speed_mps": pred.speed_mps,
+        "side": pred.side,
+        "hold_course_deg": None
+        if pred.hold_course_rad is None
+        else round(math.degrees(pred.hold_course_rad) % 360, 1),
+    }
 
 
 def run_encounter(
@@ -255,18 +271,7 @@ def run_encounter(
         math.degrees(turned),
         arrival,
         None if arrival is None or nominal_arrival_s is None else arrival - nominal_arrival_s,
-        None
-        if pred is None
-        else {
-            "time_loss_s": pred.time_loss_s,
-            "cpa_m": {str(k): round(v, 2) for k, v in pred.cpa_m.items()},
-            "heading_change_deg": pred.heading_change_deg,
-            "speed_mps": pred.speed_mps,
-            "side": pred.side,
-            "hold_course_deg": None
-            if pred.hold_course_rad is None
-            else round(math.degrees(pred.hold_course_rad) % 360, 1),
-        },
+        prediction_row(pred),
         float(cross),
         series if keep_series else {},
     )
