@@ -467,49 +467,22 @@ class AutopilotApp:
         )
 
     def _build(self, name: str) -> Any:
-        own = self.navigator.solution()
-        ms = self._time_boot_ms()
-        origin = self.missions.origin
-        cycle = self.last_cycle
-        if name == "HEARTBEAT":
-            return telemetry.heartbeat(self.core.mode, self.core.armed)
-        if name == "SYS_STATUS":
-            return telemetry.sys_status(self._health(), self._load)
-        if name == "AUTOPILOT_VERSION":
-            return telemetry.autopilot_version(self.config.vehicle.system_id)
-        if name == "HOME_POSITION":
-            return telemetry.home_position(origin)
-        if name == "MISSION_CURRENT":
-            return self.missions.current_message()
-        if name == "SERVO_OUTPUT_RAW":
-            return telemetry.servo_output(cycle, ms * 1000)
-        if name == "ESC_TELEMETRY_1_TO_4":
-            return telemetry.esc_telemetry(self.esc_status, 0)
-        if name == "ESC_TELEMETRY_5_TO_8":
-            return telemetry.esc_telemetry(self.esc_status, 4)
-        if name == "POSITION_TARGET_LOCAL_NED":
-            return telemetry.position_target(cycle, ms)
-        if name == "AIS_VESSEL" and own is not None:
-            return [telemetry.ais_vessel(e, own, origin) for e in self.contacts]
-        if name == "COLLISION":
-            return [
-                m for e in self.contacts if (m := telemetry.collision(e, self.config.sonar.alert_distance_m))
-            ]
-        if own is None:
-            return None
-        if name == "ATTITUDE":
-            return telemetry.attitude(own, ms)
-        if name == "LOCAL_POSITION_NED":
-            return telemetry.local_position(own, ms)
-        if name == "GLOBAL_POSITION_INT":
-            return telemetry.global_position(own, origin, ms)
-        if name == "VFR_HUD":
-            return telemetry.vfr_hud(own, cycle, self.config.core_params().layout.max_forward_n)
-        if name == "NAV_CONTROLLER_OUTPUT":
-            idx = self.core.active_index
-            target = self.core.track[idx] if idx is not None else None
-            return telemetry.nav_controller_output(own, cycle, target)
-        return None
+        snapshot = telemetry.Snapshot(
+            own=self.navigator.solution(),
+            time_boot_ms=self._time_boot_ms(),
+            origin=self.missions.origin,
+            cycle=self.last_cycle,
+            core=self.core,
+            system_id=self.config.vehicle.system_id,
+            max_thrust_n=self.config.core_params().layout.max_forward_n,
+            alert_distance_m=self.config.sonar.alert_distance_m,
+            esc_status=self.esc_status,
+            contacts=self.contacts,
+            mission_current=self.missions.current_message,
+            health=self._health,
+            load_fraction=self._load,
+        )
+        return telemetry.build(name, snapshot)
 
     def _periodic(self) -> None:
         for severity, text in self.core.take_events():

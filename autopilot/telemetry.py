@@ -6,13 +6,15 @@ Pure builders: each takes the state it reports and returns a pymavlink message o
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.mission import Origin
 from autopilot.modes import MODES, Mode
-from autopilot.vehicle import CycleOutput
+from autopilot.vehicle import CycleOutput, VehicleCore
 from drivers.thrusters import ESC_COUNT, RAW_COMMAND_MAX, EscStatusSample
 from estimation.navigation import OwnShip
 from estimation.tracker import ContactEstimate
@@ -275,10 +277,59 @@ def heading_deg(own: OwnShip) -> float:
     return math.degrees(own.heading_rad) % 360.0
 
 
-@dataclass
+@dataclass(frozen=True)
 class Snapshot:
-    """What the telemetry builders need, gathered by the app each cycle."""
+    """What the stream builders read, taken once per stream that is due."""
 
-    own: OwnShip | None = None
-    cycle: CycleOutput | None = None
-    esc_status: dict[int, EscStatusSample] = field(default_factory=dict)
+    own: OwnShip | None
+    time_boot_ms: int
+    origin: Origin
+    cycle: CycleOutput | None
+    core: VehicleCore
+    system_id: int
+    max_thrust_n: float
+    alert_distance_m: float
+    esc_status: dict[int, EscStatusSample]
+    contacts: list[ContactEstimate]
+    mission_current: Callable[[], Any]
+    health: Callable[[], Health]
+    load_fraction: float
+
+
+def _nav_controller(s: Snapshot) -> Any:
+    idx = s.core.active_index
+    assert s.own is not None
+    return nav_controller_output(s.own, s.cycle, s.core.track[idx] if idx is not None else None)
+
+
+# Each stream by its message name: a builder of its message, its messages (one per contact), or None
+# when there is nothing to report. Those marked ``True`` need a navigation solution.
+STREAMS: dict[str, tuple[bool, Callable[[Snapshot], Any]]] = {
+    "HEARTBEAT": (False, lambda s: heartbeat(s.core.mode, s.core.armed)),
+    "SYS_STATUS": (False, lambda s: sys_status(s.health(), s.load_fraction)),
+    "AUTOPILOT_VERSION": (False, lambda s: autopilot_version(s.system_id)),
+    "HOME_POSITION": (False, lambda s: home_position(s.origin)),
+    "MISSION_CURRENT": (False, lambda s: s.mission_current()),
+    "SERVO_OUTPUT_RAW": (False, lambda s: servo_output(s.cycle, s.time_boot_ms * 1000)),
+    "ESC_TELEMETRY_1_TO_4": (False, lambda s: esc_telemetry(s.esc_status, 0)),
+    "ESC_TELEMETRY_5_TO_8": (False, lambda s: esc_telemetry(s.esc_status, 4)),
+    "POSITION_TARGET_LOCAL_NED": (False, lambda s: position_target(s.cycle, s.time_boot_ms)),
+    "AIS_VESSEL": (True, lambda s: [ais_vessel(e, s.own, s.origin) for e in s.contacts]),
+    "COLLISION": (False, lambda s: [m for e in s.contacts if (m := collision(e, s.alert_distance_m))]),
+    "ATTITUDE": (True, lambda s: attitude(s.own, s.time_boot_ms)),
+    "LOCAL_POSITION_NED": (True, lambda s: local_position(s.own, s.time_boot_ms)),
+    "GLOBAL_POSITION_INT": (True, lambda s: global_position(s.own, s.origin, s.time_boot_ms)),
+    "VFR_HUD": (True, lambda s: vfr_hud(s.own, s.cycle, s.max_thrust_n)),
+    "NAV_CONTROLLER_OUTPUT": (True, _nav_controller),
+}
+
+
+def build(name: str, s: Snapshot) -> Any:
+    """The message(s) of stream ``name`` now, or None."""
+    entry = STREAMS.get(name)
+    if entry is None:
+        return None
+    needs_own, builder = entry
+    if needs_own and s.own is None:
+        return None
+    return builder(s)

@@ -113,3 +113,12 @@ def test_apply_params_keeps_mission_and_avoidance_state():
     core._avoiding = (3,)
     core.apply_params(CoreParams())
     assert core.start_index == 1 and core.contacts == ["sentinel"] and core._avoiding == (3,)
+
+
+def test_every_default_stream_has_a_telemetry_builder():
+    """A stream in the default rates with no builder would be scheduled and never sent."""
+    from autopilot import telemetry
+    from autopilot.link import DEFAULT_RATES_HZ
+
+    assert set(DEFAULT_RATES_HZ) <= set(telemetry.STREAMS)
+    assert "AUTOPILOT_VERSION" in telemetry.STREAMS  # sent on request only
