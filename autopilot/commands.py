@@ -179,3 +179,22 @@ def command(core: VehicleCore, msg: mavlink.MAVLink_command_long_message) -> mav
     if reason:
         core.announce(reason, mavlink.MAV_SEVERITY_WARNING)
     return mavlink.MAVLink_command_ack_message(cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+
+
+def command_long(cmd: int, *params: float, target_system: int = 1) -> mavlink.MAVLink_command_long_message:
+    """A COMMAND_LONG as a ground station sends it (missing params are 0)."""
+    p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]
+    return mavlink.MAVLink_command_long_message(target_system, 1, cmd, 0, *p)
+
+
+def arm_then_auto(target_system: int = 1) -> list[mavlink.MAVLink_command_long_message]:
+    """The commands that start the mission from a ground station: arm, then AUTO."""
+    return [
+        command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, target_system=target_system),
+        command_long(
+            mavlink.MAV_CMD_DO_SET_MODE,
+            mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            Mode.AUTO,
+            target_system=target_system,
+        ),
+    ]

@@ -8,12 +8,13 @@ import math
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from autopilot.commands import command_long
 from autopilot.config import AutopilotConfig
 from autopilot.modes import Mode
 from autopilot.setpoint import velocity_setpoint
 from sitl.metrics import step_response, track_figures, unwrap_deg
 from sitl.scenario import Scenario, SimSpec, TrackSpec, VehicleStart
-from ukwial.demo import InProcessLoop, command
+from ukwial.demo import InProcessLoop
 
 
 def make_loop(points, duration=200.0) -> InProcessLoop:
@@ -46,8 +47,8 @@ def test_guided_heading_step_of_30_deg():
     try:
         loop.run_until(2.0)
         for msg in (
-            command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1),
-            command(mavlink.MAV_CMD_DO_SET_MODE, 1, Mode.GUIDED),
+            command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1),
+            command_long(mavlink.MAV_CMD_DO_SET_MODE, 1, Mode.GUIDED),
         ):
             assert loop.send(msg)[0].result == mavlink.MAV_RESULT_ACCEPTED
         t_step = loop.runner.sim.t_s
@@ -68,8 +69,8 @@ def test_guided_yaw_rate_is_followed_then_holds_after_timeout():
     loop = make_loop([(10.0, 0.0)])
     try:
         loop.run_until(2.0)
-        loop.send(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1))
-        loop.send(command(mavlink.MAV_CMD_DO_SET_MODE, 1, Mode.GUIDED))
+        loop.send(command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1))
+        loop.send(command_long(mavlink.MAV_CMD_DO_SET_MODE, 1, Mode.GUIDED))
         t0 = loop.runner.sim.t_s
         while loop.runner.sim.t_s < t0 + 15.0:
             loop.send(velocity_setpoint(surge_mps=0.5, yaw_rate_radps=math.radians(5.0)))
@@ -114,7 +115,7 @@ def test_a_fault_in_the_control_cycle_stops_the_thrusters_disarms_and_says_so(ca
         loop.run_until(42.0)
         assert loop.app._build("SYS_STATUS").onboard_control_sensors_health & sys_bits == sys_bits
         assert not loop.app.core.armed  # recovering does not re-arm by itself
-        arm = command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        arm = command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         assert loop.send(arm)[0].result == mavlink.MAV_RESULT_ACCEPTED
         loop.run_until(60.0)
     finally:

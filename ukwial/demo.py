@@ -21,8 +21,8 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.app import AutopilotApp
+from autopilot.commands import arm_then_auto
 from autopilot.config import AutopilotConfig
-from autopilot.modes import Mode
 from autopilot.vehicle import CycleOutput
 from drivers import strict_json
 from drivers.config import CanSpec
@@ -34,11 +34,6 @@ from ukwial.runtime import build_autopilot, build_sitl, with_overrides
 
 log = logging.getLogger(__name__)
 _channels = itertools.count()
-
-
-def command(cmd: int, *params: float, target_system: int = 1) -> mavlink.MAVLink_command_long_message:
-    p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]
-    return mavlink.MAVLink_command_long_message(target_system, 1, cmd, 0, *p)
 
 
 @dataclass
@@ -103,10 +98,7 @@ class InProcessLoop:
     def start_auto(self, settle_s: float = 2.0) -> None:
         """Let navigation converge, then arm and switch to AUTO with MAVLink commands."""
         self.run_until(self.runner.sim.t_s + settle_s)
-        for msg in (
-            command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1),
-            command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, Mode.AUTO),
-        ):
+        for msg in arm_then_auto():
             acks = self.send(msg)
             if not acks or acks[0].result != mavlink.MAV_RESULT_ACCEPTED:
                 raise RuntimeError(f"command {msg.command} refused: {self.app.core.take_events()}")

@@ -24,6 +24,7 @@ import dronecan
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from autopilot.commands import arm_then_auto
 from autopilot.config import AutopilotConfig
 from autopilot.modes import Mode
 from drivers import strict_json
@@ -203,10 +204,8 @@ def run_mavlink_bench(out: Path, *, rates_hz: tuple[float, ...], seconds: float)
             t_end = time.monotonic() + 3.0
             while time.monotonic() < t_end:
                 app.spin_once(0.02)
-            from ukwial.demo import command
-
-            app.core.handle(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1), 0.0)
-            app.core.handle(command(mavlink.MAV_CMD_DO_SET_MODE, 1, Mode.AUTO), 0.0)
+            for msg in arm_then_auto():
+                app.core.handle(msg, 0.0)
             for rate in rates_hz:
                 proc = subprocess.Popen(
                     [sys.executable, "-m", "ukwial.flood", str(port), str(rate), str(seconds)],

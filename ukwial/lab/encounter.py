@@ -18,7 +18,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.avoidance.params import AvoidanceParams
 from autopilot.avoidance.types import Phase, Prediction
-from autopilot.modes import Mode
+from autopilot.commands import arm_then_auto
 from autopilot.sonar_steering import DEFAULT_STEERING, STEERING
 from autopilot.vehicle import CoreParams, VehicleCore
 from estimation.coverage import SectorCoverage
@@ -100,11 +100,6 @@ class EncounterResult:
         }
 
 
-def _command(cmd: int, *params: float) -> mavlink.MAVLink_command_long_message:
-    p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]
-    return mavlink.MAVLink_command_long_message(1, 1, cmd, 0, *p)
-
-
 def _own(x: np.ndarray, t_s: float) -> OwnShip:
     psi, u, v = float(x[2]), float(x[3]), float(x[4])
     c, s = math.cos(psi), math.sin(psi)
@@ -162,10 +157,7 @@ def run_encounter(
     q = trk.params.accel_noise_mps2
     dt = 1.0 / tick_hz
     core.step(_own(sim.x, 0.0), 0.0)
-    for msg in (
-        _command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1),
-        _command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, Mode.AUTO),
-    ):
+    for msg in arm_then_auto():
         acks = core.handle(msg, 0.0)
         if not acks or acks[0].result != mavlink.MAV_RESULT_ACCEPTED:
             raise RuntimeError(f"command refused: {core.take_events()}")
