@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from autopilot.commands import arm_then_auto
 from autopilot.config import SonarSection
-from autopilot.modes import Mode
 from autopilot.sonar_steering import watch_centre
 from autopilot.vehicle import CoreParams, VehicleCore
 from estimation.navigation import OwnShip
 from estimation.tracker import ContactEstimate
-from ukwial.lab.encounter import SyntheticSonar, _command, _coverage, _scan_slice
+from ukwial.lab.encounter import SyntheticSonar, _coverage, _scan_slice
 
 
 def own(heading_deg, north=0.0, east=0.0):
@@ -25,10 +25,7 @@ def test_the_sector_looks_along_the_leg_in_auto_and_ahead_otherwise():
     core = VehicleCore(CoreParams(), [(100.0, 100.0), (100.0, 300.0)])
     core.step(own(0.0), 0.0)
     assert core.sonar_centre_rad(own(0.0)) == 0.0  # not in AUTO: dead ahead
-    for msg in (
-        _command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1),
-        _command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, Mode.AUTO),
-    ):
+    for msg in arm_then_auto():
         assert core.handle(msg, 0.0)[0].result == mavlink.MAV_RESULT_ACCEPTED
     core.step(own(0.0), 0.1)
     # The first leg runs 045 from the start; the bow is at 000 (or turned away to 300, when the
@@ -123,10 +120,7 @@ def test_watch_looks_towards_the_leg_with_what_closing_contacts_leave_free():
 def test_the_core_watches_towards_the_leg_in_auto():
     core = VehicleCore(CoreParams(), [(100.0, 0.0)])
     core.step(own(-40.0), 0.0)
-    for msg in (
-        _command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1),
-        _command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, Mode.AUTO),
-    ):
+    for msg in arm_then_auto():
         assert core.handle(msg, 0.0)[0].result == mavlink.MAV_RESULT_ACCEPTED
     # The bow turned 40 deg to port of the leg (000), the contact being avoided 5 deg off it: the
     # sector turns towards the leg as far as keeps it 50 deg inside, 30 deg (the old rule: 0).
