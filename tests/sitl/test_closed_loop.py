@@ -23,12 +23,18 @@ AHRS = data_type_id(dronecan.uavcan.equipment.ahrs.Solution)
 ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 
 
-def arm_and_mode(gcs, mode: Mode) -> None:
+def arm_and_mode(gcs, mode: Mode, within_s: float = 30.0) -> None:
+    """Arm, then the mode, asked again while it is TEMPORARILY_REJECTED (navigation not yet healthy:
+    the first DVL fix can take longer than the test's settling time on a loaded machine), as a
+    ground station's operator would."""
     assert gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == ACCEPTED
-    assert (
-        gcs.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode).result
-        == ACCEPTED
-    )
+    deadline = time.monotonic() + within_s
+    while True:
+        ack = gcs.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode)
+        if ack.result != mavlink.MAV_RESULT_TEMPORARILY_REJECTED or time.monotonic() > deadline:
+            break
+        time.sleep(0.5)
+    assert ack.result == ACCEPTED
 
 
 def listen(seconds: float) -> list:
