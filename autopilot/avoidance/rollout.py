@@ -42,7 +42,7 @@ def rollout(
     Once even a straight run from where it has got to would lose more than ``give_up_loss_s`` (the
     loss of a plan already found that keeps every D_b), it stops and returns an infinite loss.
     ``way`` (+1 clockwise, -1): the turn under way goes on that way while the course sought lies more
-    than a right angle the other way (see ``constrained.follower.turn_way``); 0, the short way throughout.
+    than a right angle the other way (see ``Constrained._turn_way``); 0, the short way throughout.
     ``held_rad``: the course held by a manoeuvre under way, which the circles' edge is followed from;
     with ``hold``, that course is held itself while it is admissible (the first admissible one beyond
     it on ``side`` when it is not), until the way to the goal is clear."""

@@ -17,7 +17,7 @@ class ManoeuvreState(MethodState):
     held_rad: float = 0.0  # the course steered last cycle, which the edge is followed from
     hold_rad: float | None = None  # the course a plan holds until the way back is clear
     planned_s: float = 0.0  # when the plan under way was made (the re-plan timer)
-    way: int = 0  # the way a reversal of the turn was decided on (``follower.turn_way``); 0 none
+    way: int = 0  # the way a reversal of the turn was decided on (``Constrained._turn_way``); 0 none
     escaping: bool = False  # no course keeps D_b, announced once per episode
     # The range each track was first reported at, for the tracks reported now (ids are not reused).
     first_seen_m: dict[int, float] = field(default_factory=dict)
