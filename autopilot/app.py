@@ -19,7 +19,6 @@ from pathlib import Path
 from typing import Any
 
 import dronecan
-import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot import mission as missions
@@ -36,9 +35,10 @@ from drivers.dvl import DvlClient, DvlVelocity
 from drivers.ping360 import DetectorParams, Echo, Ping360Client, Pose, cfar, cluster
 from drivers.thrusters import ESC_COUNT, EscStatusSample, esc_status_from_dronecan, raw_command
 from drivers.tlog import JsonLinesWriter
-from estimation.coverage import SectorCoverage
+from estimation.contacts import ContactEstimate, estimate
 from estimation.navigation import Navigator, OwnShip
-from estimation.tracker import ContactEstimate, Detection, Tracker, estimate
+from estimation.sweep import MeasurementNoise, Sector, contacts_at, detection, end_sweep, own_motion
+from estimation.tracker import Tracker
 
 log = logging.getLogger(__name__)
 
@@ -195,12 +195,8 @@ class AutopilotApp:
         try:
             if self.sonar is not None:
                 self._sonar_step(own)
-                me = np.array([own.north_m, own.east_m, own.v_north_mps, own.v_east_mps])
-                q = self.config.tracker.accel_noise_mps2
                 # Between sweeps the contacts move on: predict each confirmed track to this cycle.
-                self.core.contacts = [
-                    estimate(t, me, own.stamp_s, q) for t in self.tracker.tracks if t.confirmed
-                ]
+                self.core.contacts = contacts_at(self.tracker, own)
             if self._planner is not None:
                 self._planner.pump(self.core.avoidance)
             out = self.core.step(own, own.stamp_s)
@@ -261,33 +257,22 @@ class AutopilotApp:
         centre = self.sonar.swept_centre_rad  # of the sweep just ended, for its coverage
         found = cluster(self._echoes, self.sonar.profile, self._detector)
         self._echoes = []
+        noise = MeasurementNoise(
+            c.range_sigma_m, math.radians(c.bearing_sigma_deg), math.radians(c.heading_sigma_deg)
+        )
         dets = [
-            Detection(
+            detection(
+                d.pose,
+                noise,
                 stamp_s=d.stamp_s,
                 range_m=d.range_m,
                 bearing_rad=d.bearing_rad,
                 strength=d.strength,
-                own_north_m=d.pose.north_m,
-                own_east_m=d.pose.east_m,
-                own_heading_rad=d.pose.heading_rad,
-                range_sigma_m=c.range_sigma_m,
-                bearing_sigma_rad=math.radians(c.bearing_sigma_deg),
-                heading_sigma_rad=d.pose.heading_sigma_rad,
             )
             for d in found
         ]
-        coverage = SectorCoverage(
-            own.north_m,
-            own.east_m,
-            own.heading_rad,
-            centre,
-            math.radians(profile.half_sector_deg),
-            profile.range_m,
-        )
-        me = np.array([own.north_m, own.east_m, own.v_north_mps, own.v_east_mps])
-        confirmed = self.tracker.step(
-            own.stamp_s, dets, coverage, me, self.core.params.avoidance.safe_distance_m
-        )
+        sector = Sector(centre, math.radians(profile.half_sector_deg), profile.range_m)
+        confirmed = end_sweep(self.tracker, own, dets, sector, self.core.params.avoidance.safe_distance_m)
         self.sweeps.append((own.stamp_s, len(dets), tuple(t.track_id for t in confirmed)))
         log.debug(
             "sweep t=%.1f dets=%s tracks=%s",
@@ -295,7 +280,7 @@ class AutopilotApp:
             [(round(d.range_m, 1), round(math.degrees(d.bearing_rad), 1), round(d.stamp_s, 1)) for d in dets],
             [(t.track_id, t.confirmed, t.misses) for t in self.tracker.tracks],
         )
-        self.contacts = [estimate(t, me) for t in confirmed]
+        self.contacts = [estimate(t, own_motion(own)) for t in confirmed]
         if self.contact_log is not None:
             ok = self.contact_log.write(
                 {

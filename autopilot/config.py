@@ -14,7 +14,7 @@ from autopilot.vehicle import CoreParams, FailsafeParams
 from drivers.config import CanSpec, from_mapping, load_toml, parse_host_port
 from drivers.ping360 import SonarProfile
 from estimation.navigation import NavigationParams
-from estimation.tracker import TrackerParams
+from estimation.params import TrackerParams
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from estimation.tracker import ContactEstimate
+from estimation.contacts import ContactEstimate
 
 STEERING = ("bow", "track", "watch")
 # The default of [sonar] steer, and so of the campaign's and the benches' sonar (docs/decisions.md).

@@ -16,8 +16,8 @@ from autopilot.mission import Origin
 from autopilot.modes import MODES, Mode
 from autopilot.vehicle import CycleOutput, VehicleCore
 from drivers.thrusters import ESC_COUNT, RAW_COMMAND_MAX, EscStatusSample
+from estimation.contacts import ContactEstimate
 from estimation.navigation import OwnShip
-from estimation.tracker import ContactEstimate
 
 S = mavlink  # short alias for the MAV_SYS_STATUS_SENSOR_* bits
 

@@ -29,8 +29,8 @@ from autopilot.modes import MODES, Mode
 from autopilot.setpoint import Setpoint, body_velocity
 from autopilot.sonar_steering import sector_centre
 from drivers.thrusters import ESC_COUNT, ThrusterLayout, thrust_to_command
+from estimation.contacts import ContactEstimate
 from estimation.navigation import OwnShip
-from estimation.tracker import ContactEstimate
 
 log = logging.getLogger(__name__)
 

@@ -14,7 +14,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from estimation.tracker import Detection, jacobian, kinematics_jacobian, noise, transition
+from estimation.contacts import kinematics_jacobian
+from estimation.models import Detection, jacobian, noise, transition
 
 
 def information_recursion(

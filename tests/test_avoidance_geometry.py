@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from autopilot.avoidance.geometry import Encounter, advanced_bearings, cpa, rates
-from estimation.tracker import relative_kinematics
+from estimation.contacts import relative_kinematics
 
 
 def test_rates_match_the_cartesian_kinematics():

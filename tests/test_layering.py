@@ -88,3 +88,29 @@ def test_the_lab_is_apart_from_the_wiring():
             continue
         lab = {m for m in modules(path) if m.startswith("ukwial.lab")}
         assert not lab, f"{path.relative_to(ROOT)} imports {lab}"
+
+
+def test_filter_names_appear_only_in_the_registry():
+    """A filter is added by one file and one registry line: the vehicle's code names none.
+
+    The lab's benches may (they compare named filters); the parameter's default is the exception."""
+    from estimation.filters import FILTERS
+
+    for package in ("autopilot", "estimation", "sitl", "drivers"):
+        for path in (ROOT / package).rglob("*.py"):
+            if path.name == "registry.py":
+                continue
+            text = "\n".join(
+                ln for ln in path.read_text().splitlines() if not ln.startswith("    filter: str = ")
+            )
+            named = {f for f in FILTERS if f'"{f}"' in text or f"'{f}'" in text}
+            assert not named, f"{path.relative_to(ROOT)} names {named}"
+    for path in (ROOT / "ukwial").glob("*.py"):
+        named = {f for f in FILTERS if f'"{f}"' in path.read_text()}
+        assert not named, f"{path.relative_to(ROOT)} names {named}"
+
+
+def test_no_isinstance_on_a_filter_kind():
+    """The tracker's roles ask a filter through its protocol, never which kind it is."""
+    for path in (ROOT / "estimation").rglob("*.py"):
+        assert "isinstance(" not in path.read_text(), f"{path.relative_to(ROOT)} asks a type"

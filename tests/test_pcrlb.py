@@ -5,27 +5,19 @@ import math
 import numpy as np
 import pytest
 
+from estimation.contacts import relative_kinematics
+from estimation.models import jacobian, noise, transition
 from estimation.pcrlb import information_recursion, kinematics_bound
-from estimation.tracker import Detection, jacobian, noise, relative_kinematics, transition
+from estimation.sweep import MeasurementNoise, PingPose, detection
 
 
 def test_information_form_equals_the_covariance_form():
     times = [3.0 * k for k in range(12)]
     truth = [np.array([100.0 - 0.5 * t, 20.0 + 0.3 * t, -0.5, 0.3]) for t in times]
     own = [np.array([1.0 * t, 0.0, 1.0, 0.0]) for t in times]
+    noise_ = MeasurementNoise(0.3, math.radians(1.0), math.radians(0.2))
     dets = [
-        Detection(
-            stamp_s=t,
-            range_m=0.0,
-            bearing_rad=0.0,
-            strength=1.0,
-            own_north_m=o[0],
-            own_east_m=o[1],
-            own_heading_rad=0.1,
-            range_sigma_m=0.3,
-            bearing_sigma_rad=math.radians(1.0),
-            heading_sigma_rad=math.radians(0.2),
-        )
+        detection(PingPose(o[0], o[1], 0.1), noise_, stamp_s=t, range_m=0.0, bearing_rad=0.0, strength=1.0)
         for t, o in zip(times, own, strict=True)
     ]
     P0 = np.diag([4.0, 4.0, 1.0, 1.0])
@@ -44,16 +36,8 @@ def test_missed_scans_add_no_information():
     t = [0.0, 3.0]
     x = [np.array([50.0, 0.0, 0.0, 0.0])] * 2
     d = [
-        Detection(
-            stamp_s=s,
-            range_m=0,
-            bearing_rad=0,
-            strength=1,
-            own_north_m=0,
-            own_east_m=0,
-            own_heading_rad=0,
-            range_sigma_m=0.3,
-            bearing_sigma_rad=0.02,
+        detection(
+            PingPose(0.0, 0.0), MeasurementNoise(0.3, 0.02), stamp_s=s, range_m=0, bearing_rad=0, strength=1
         )
         for s in t
     ]

@@ -11,9 +11,9 @@ from autopilot.commands import arm_then_auto
 from autopilot.config import SonarSection
 from autopilot.sonar_steering import watch_centre
 from autopilot.vehicle import CoreParams, VehicleCore
+from estimation.contacts import ContactEstimate
 from estimation.navigation import OwnShip
-from estimation.tracker import ContactEstimate
-from ukwial.lab.encounter import SyntheticSonar, _coverage, _scan_slice
+from ukwial.lab.encounter import SyntheticSonar, _scan_slice
 
 
 def own(heading_deg, north=0.0, east=0.0):
@@ -42,8 +42,8 @@ def test_synthetic_sonar_centre_is_clamped_and_covers_what_it_sweeps():
     assert SyntheticSonar(steer="bow").centre_rad(1.0) == 0.0
     me = own(0.0)
     abeam = np.array([0.0, 60.0, 0.0, 0.0])  # 90 deg to starboard, outside a sector on the bow
-    assert not _coverage(me, sonar, 0.0).covers(abeam)
-    assert _coverage(me, sonar, math.radians(60.0)).covers(abeam)
+    assert not sonar.sector(0.0).coverage(me).covers(abeam)
+    assert sonar.sector(math.radians(60.0)).coverage(me).covers(abeam)
     rng = np.random.default_rng(1)
     found = []
     for k in range(81):  # one 8.1 s sweep in 0.1 s slices

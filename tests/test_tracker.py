@@ -6,22 +6,24 @@ import math
 import numpy as np
 import pytest
 
-from estimation.coverage import SectorCoverage
-from estimation.tracker import (
-    Detection,
-    Tracker,
-    TrackerParams,
-    check_covariance,
+from estimation.contacts import (
     estimate,
+    kinematics_jacobian,
+    kinematics_jacobian_numeric,
+    relative_kinematics,
+)
+from estimation.coverage import SectorCoverage
+from estimation.models import (
+    Detection,
+    check_covariance,
     initial_state,
     innovation,
     jacobian,
-    kinematics_jacobian,
-    kinematics_jacobian_numeric,
     measure,
-    relative_kinematics,
     transition,
 )
+from estimation.params import TrackerParams
+from estimation.tracker import Tracker
 
 ONE_DEG = math.radians(1.0)
 EVERYWHERE = SectorCoverage(0.0, 0.0, 0.0, 0.0, math.pi, 1e6)
@@ -238,7 +240,7 @@ def test_track_score_adds_the_log_likelihood_ratio_of_each_hit_and_miss():
     t1, (d1,) = scans[1]
     probe = copy.deepcopy(tracker)
     probe.predict(probe.tracks[0], d1.stamp_s)
-    y, S = innovation(probe.tracks[0], d1)
+    y, S = innovation(probe.tracks[0].x, probe.tracks[0].cov, d1)
     nis = float(y @ np.linalg.solve(S, y))
     tracker.step(t1, [d1])
     track = next(t for t in tracker.tracks if t.track_id == 1)
@@ -283,7 +285,7 @@ def test_a_track_with_a_velocity_is_assigned_before_a_one_detection_track():
     for t in tracker.tracks:
         c = copy.deepcopy(t)
         tracker.predict(c, third.stamp_s)
-        y, S = innovation(c, third)
+        y, S = innovation(c.x, c.cov, third)
         costs[sum(t.hits)] = float(y @ np.linalg.solve(S, y)) + math.log(np.linalg.det(S))
     assert costs[1] < costs[2] < tracker.gate  # alone on cost the fresh track would win
     tracker.step(6.0, [third])
@@ -427,7 +429,7 @@ def test_a_coasting_track_abeam_does_not_take_a_false_echo_inside_the_sector():
         track.confirmed, track.hits = True, [True] * 6
         tracker.tracks = [track]
         echo = det(38.0, math.radians(-59.0), t=1.0)
-        y, S = innovation(track, echo)
+        y, S = innovation(track.x, track.cov, echo)
         assert float(y @ np.linalg.solve(S, y)) < tracker.gate  # the plain gate lets it in
         tracker.step(1.0, [echo], coverage)
         results[coverage is None] = sum(track.hits)
@@ -450,7 +452,7 @@ def test_a_track_with_a_wide_covariance_takes_an_echo_only_where_it_beats_a_fals
         track.confirmed, track.hits = True, [True] * 3
         tracker.tracks = [track]
         echo = det(math.hypot(north, east), math.atan2(east, north))
-        y, S = innovation(track, echo)
+        y, S = innovation(track.x, track.cov, echo)
         nis = float(y @ np.linalg.solve(S, y))
         assert nis < tracker.gate  # the plain gate lets both in
         ratio = p.design_p_detect * math.exp(-nis / 2) / (2 * math.pi * math.sqrt(np.linalg.det(S)))
@@ -514,7 +516,7 @@ def test_imm_raises_its_manoeuvre_mode_on_the_turn_and_drops_it_after(seed):
         tracker.step(t, [d])
         (track,) = [tr for tr in tracker.tracks if sum(tr.hits) > 3] or [None]
         if track is not None:
-            mu[t] = track.ekf.mu[1]
+            mu[t] = track.filter.mode_probabilities[1]
     straight = max(m for t, m in mu.items() if 56.0 <= t < 80.0)
     turning = max(m for t, m in mu.items() if 80.0 < t <= 104.0)
     settled = max(m for t, m in mu.items() if t >= 128.0)
@@ -530,15 +532,15 @@ def test_imm_track_score_adds_the_log_of_the_mode_mixture_likelihood():
     tracker.step(*scans[0])
     t1, (d1,) = scans[1]
     probe = copy.deepcopy(tracker)
-    probe.tracks[0].ekf.begin_scan()
+    probe.tracks[0].filter.begin_scan()
     probe.predict(probe.tracks[0], d1.stamp_s)
-    imm = probe.tracks[0].ekf
+    modes = probe.tracks[0].filter.modes()  # mixed and predicted: what the update starts from
     z = np.array([d1.range_m, d1.bearing_rad])
     terms = []
-    for mu, f in zip(imm.cbar, imm.filters, strict=True):
-        H = jacobian(f.x, d1)
-        S = H @ f.P @ H.T + np.diag([d1.range_sigma_m**2, d1.bearing_sigma_rad**2])
-        y = z - measure(f.x, d1)
+    for mu, x, P in zip(modes.weights, modes.states, modes.covariances, strict=True):
+        H = jacobian(x, d1)
+        S = H @ P @ H.T + np.diag([d1.range_sigma_m**2, d1.bearing_sigma_rad**2])
+        y = z - measure(x, d1)
         y[1] = math.remainder(y[1], 2 * math.pi)
         terms.append(
             math.log(mu)

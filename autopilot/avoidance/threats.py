@@ -16,7 +16,7 @@ from dataclasses import replace
 from autopilot.avoidance.geometry import Encounter
 from autopilot.avoidance.params import AvoidanceParams
 from autopilot.avoidance.types import Threat
-from estimation.tracker import ContactEstimate
+from estimation.contacts import ContactEstimate
 
 # The rollouts step at 1 s: a CPA predicted this close to a circle is as good as on it.
 SCORE_TOLERANCE_M = 0.5

@@ -30,11 +30,14 @@ from autopilot.avoidance.threats import threats_from
 from autopilot.avoidance.types import OwnMotion, Phase, Threat
 from autopilot.sonar_steering import watch_centre
 from drivers import strict_json
-from estimation.coverage import SectorCoverage
-from estimation.tracker import Detection, Tracker, TrackerParams, estimate
+from estimation.navigation import OwnShip
+from estimation.params import TrackerParams
+from estimation.sweep import MeasurementNoise, PingPose, Sector, contacts_at, detection, end_sweep
+from estimation.tracker import Tracker
 
 RATE_HZ = 50.0
 SWEEP_S = 8.1
+SECTOR = Sector(0.0, math.radians(60.0), 120.0)
 
 
 def _contacts(n: int, rng: np.random.Generator) -> np.ndarray:
@@ -60,6 +63,7 @@ def measure(n: int, seconds: float, seed: int) -> dict[str, Any]:
         t = k * dt
         pos = x[:, :2] + x[:, 2:] * t
         me = own + np.array([own[2] * t, own[3] * t, 0.0, 0.0])
+        ship = OwnShip(t, me[0], me[1], me[2], me[3], 0.0, 0.0, 1.0, 0.0, 0.1, True)
         c0 = time.perf_counter()
         swept = t >= next_sweep
         if swept:
@@ -68,25 +72,20 @@ def measure(n: int, seconds: float, seed: int) -> dict[str, Any]:
             for p in pos:
                 dn, de = p[0] - me[0], p[1] - me[1]
                 dets.append(
-                    Detection(
+                    detection(
+                        PingPose(me[0], me[1]),
+                        MeasurementNoise(0.3, math.radians(1.0), math.radians(0.2)),
                         stamp_s=t,
                         range_m=math.hypot(dn, de) + rng.normal(0, 0.3),
                         bearing_rad=math.atan2(de, dn) + rng.normal(0, math.radians(1.0)),
                         strength=1.0,
-                        own_north_m=me[0],
-                        own_east_m=me[1],
-                        own_heading_rad=0.0,
-                        range_sigma_m=0.3,
-                        bearing_sigma_rad=math.radians(1.0),
-                        heading_sigma_rad=math.radians(0.2),
                     )
                 )
             s0 = time.perf_counter()
             # As the autopilot runs it: with the sweep's coverage (the gate's P_in and the misses).
-            cover = SectorCoverage(me[0], me[1], 0.0, 0.0, math.radians(60.0), 120.0)
-            tracker.step(t, dets, cover, me, 25.0)
+            end_sweep(tracker, ship, dets, SECTOR, 25.0)
             sweep_ms.append((time.perf_counter() - s0) * 1e3)
-        est = [estimate(tr, me, t, params.accel_noise_mps2) for tr in tracker.tracks if tr.confirmed]
+        est = contacts_at(tracker, ship)
         threats = threats_from(est, avoid.params)  # as the vehicle inflates them, cap included
         watch_centre(0.0, est, math.radians(60.0), 120.0)  # the sonar's steering, every cycle in the app
         avoid.step(t, OwnMotion(me[0], me[1], 0.0, 1.0, 0.0), 0.0, 1.0, (me[0] + 300.0, 0.0), me[1], threats)

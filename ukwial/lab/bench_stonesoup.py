@@ -14,7 +14,8 @@ import time
 
 import numpy as np
 
-from estimation.tracker import Detection, TrackerParams
+from estimation.models import Detection
+from estimation.params import TrackerParams
 
 
 def _tracker(scans: list[list[Detection]], period_s: float):  # type: ignore[no-untyped-def]

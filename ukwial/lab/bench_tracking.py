@@ -27,17 +27,14 @@ from scipy.optimize import linear_sum_assignment
 from scipy.stats import chi2
 
 from drivers import strict_json
+from estimation.angles import wrap
+from estimation.contacts import estimate, relative_kinematics
+from estimation.filters import FILTERS
+from estimation.models import Detection, initial_state, transition
+from estimation.params import TrackerParams
 from estimation.pcrlb import information_recursion, kinematics_bound
-from estimation.tracker import (
-    Detection,
-    Tracker,
-    TrackerParams,
-    estimate,
-    initial_state,
-    relative_kinematics,
-    transition,
-    wrap,
-)
+from estimation.sweep import MeasurementNoise, PingPose, detection
+from estimation.tracker import Tracker
 
 
 @dataclass(frozen=True)
@@ -52,6 +49,10 @@ class BenchScenario:
     p_detect: float = 1.0
     clutter_per_scan: float = 0.0
     converged_from: int = 10
+
+    @property
+    def noise(self) -> MeasurementNoise:
+        return MeasurementNoise(self.range_sigma_m, self.bearing_sigma_rad, self.heading_sigma_rad)
 
 
 def own_state(t: float) -> np.ndarray:
@@ -83,17 +84,13 @@ def detect(truth: np.ndarray, own: np.ndarray, t: float, sc: BenchScenario, rng)
     if r > sc.max_range_m or abs(b) > sc.half_sector_rad:
         return None
     noisy_b = b + rng.normal(0, sc.bearing_sigma_rad) + rng.normal(0, sc.heading_sigma_rad)
-    return Detection(
+    return detection(
+        PingPose(own[0], own[1]),
+        sc.noise,
         stamp_s=t,
         range_m=r + rng.normal(0, sc.range_sigma_m),
         bearing_rad=wrap(noisy_b),
         strength=1.0,
-        own_north_m=own[0],
-        own_east_m=own[1],
-        own_heading_rad=0.0,
-        range_sigma_m=sc.range_sigma_m,
-        bearing_sigma_rad=sc.bearing_sigma_rad,
-        heading_sigma_rad=sc.heading_sigma_rad,
     )
 
 
@@ -101,17 +98,13 @@ def clutter(own: np.ndarray, t: float, sc: BenchScenario, rng) -> list[Detection
     out = []
     for _ in range(rng.poisson(sc.clutter_per_scan)):
         out.append(
-            Detection(
+            detection(
+                PingPose(own[0], own[1]),
+                sc.noise,
                 stamp_s=t,
                 range_m=rng.uniform(5.0, sc.max_range_m),
                 bearing_rad=rng.uniform(-sc.half_sector_rad, sc.half_sector_rad),
                 strength=0.5,
-                own_north_m=own[0],
-                own_east_m=own[1],
-                own_heading_rad=0.0,
-                range_sigma_m=sc.range_sigma_m,
-                bearing_sigma_rad=sc.bearing_sigma_rad,
-                heading_sigma_rad=sc.heading_sigma_rad,
             )
         )
     return out
@@ -204,17 +197,13 @@ def bound(sc: BenchScenario, truth: list[np.ndarray]) -> list[np.ndarray]:
     for t, x, o in zip(times, truth, own, strict=True):
         dn, de = x[0] - o[0], x[1] - o[1]
         dets.append(
-            Detection(
+            detection(
+                PingPose(o[0], o[1]),
+                sc.noise,
                 stamp_s=t,
                 range_m=math.hypot(dn, de),
                 bearing_rad=math.atan2(de, dn),
                 strength=1,
-                own_north_m=o[0],
-                own_east_m=o[1],
-                own_heading_rad=0.0,
-                range_sigma_m=sc.range_sigma_m,
-                bearing_sigma_rad=sc.bearing_sigma_rad,
-                heading_sigma_rad=sc.heading_sigma_rad,
             )
         )
     _, P0 = initial_state(dets[0], Tracker().params.initial_speed_sigma_mps)
@@ -324,17 +313,13 @@ def many_contacts(n: int, scans: int, rng) -> list[list[Detection]]:
             x = contact_state(t, start=(s[0] + 60.0, s[1]), course_deg=90.0 + 7.0 * i, speed=0.5)
             dn, de = x[0] - own[0], x[1] - own[1]
             dets.append(
-                Detection(
+                detection(
+                    PingPose(own[0], own[1]),
+                    MeasurementNoise(0.3, math.radians(1.0), math.radians(0.2)),
                     stamp_s=t,
                     range_m=math.hypot(dn, de) + rng.normal(0, 0.3),
                     bearing_rad=math.atan2(de, dn) + rng.normal(0, math.radians(1.0)),
                     strength=1.0,
-                    own_north_m=own[0],
-                    own_east_m=own[1],
-                    own_heading_rad=0.0,
-                    range_sigma_m=0.3,
-                    bearing_sigma_rad=math.radians(1.0),
-                    heading_sigma_rad=math.radians(0.2),
                 )
             )
         out.append(dets)
@@ -365,7 +350,7 @@ def run_tracking_bench(
     timing: dict[str, dict[str, float | None]] = {"ours": {}, "stonesoup": {}}
     from ukwial.lab import bench_stonesoup
 
-    others = {k: TrackerParams(filter=k) for k in ("ekf", "ukf", "imm") if k != TrackerParams().filter}
+    others = {k: TrackerParams(filter=k) for k in FILTERS if k != TrackerParams().filter}
     for k in others:
         timing[f"ours_{k}"] = {}
     for n in contact_counts:

@@ -21,17 +21,12 @@ from autopilot.avoidance.types import Phase, Prediction
 from autopilot.commands import arm_then_auto
 from autopilot.sonar_steering import DEFAULT_STEERING, STEERING
 from autopilot.vehicle import CoreParams, VehicleCore
-from estimation.coverage import SectorCoverage
+from estimation.contacts import KINEMATICS, ContactEstimate, relative_kinematics
+from estimation.models import Detection
 from estimation.navigation import OwnShip
-from estimation.tracker import (
-    KINEMATICS,
-    ContactEstimate,
-    Detection,
-    Tracker,
-    TrackerParams,
-    estimate,
-    relative_kinematics,
-)
+from estimation.params import TrackerParams
+from estimation.sweep import MeasurementNoise, Sector, contacts_at, detection, end_sweep, own_motion
+from estimation.tracker import Tracker
 from sitl.contacts import contact_state
 from sitl.model import VehicleModel
 from sitl.scenario import Scenario
@@ -58,6 +53,14 @@ class SyntheticSonar:
         # As [sonar] steer is checked: an unknown word would otherwise steer like one of the others.
         if self.steer not in STEERING:
             raise ValueError(f"sonar steer must be one of {', '.join(STEERING)}, not {self.steer!r}")
+
+    @property
+    def noise(self) -> MeasurementNoise:
+        return MeasurementNoise(self.range_sigma_m, self.bearing_sigma_rad, self.heading_sigma_rad)
+
+    def sector(self, centre_rad: float = 0.0) -> Sector:
+        """Where a sweep centred ``centre_rad`` off the bow looks."""
+        return Sector(centre_rad, self.half_sector_rad, self.max_range_m)
 
     def centre_rad(self, wanted_rad: float) -> float:
         """The sector's centre off the bow, kept short of the stern as the driver keeps it."""
@@ -154,7 +157,6 @@ def run_encounter(
     rng = np.random.default_rng(seed)
     sonar = sonar or SyntheticSonar()
     trk = Tracker(tracker or TrackerParams())
-    q = trk.params.accel_noise_mps2
     dt = 1.0 / tick_hz
     core.step(_own(sim.x, 0.0), 0.0)
     for msg in arm_then_auto():
@@ -179,7 +181,7 @@ def run_encounter(
     t = 0.0
     while t < sc.sim.duration_s:
         own = _own(sim.x, t)
-        me = np.array([own.north_m, own.east_m, own.v_north_mps, own.v_east_mps])
+        me = own_motion(own)
         states = {c.id: contact_state(c, t) for c in sc.contacts}
         xs = {
             i: np.array(
@@ -199,12 +201,12 @@ def run_encounter(
         else:
             pending += _scan_slice(xs, own, t, dt, sonar, rng, centre)
             if t >= next_scan:
-                trk.step(t, pending, _coverage(own, sonar, centre), me, avoidance.safe_distance_m)
+                end_sweep(trk, own, pending, sonar.sector(centre), avoidance.safe_distance_m)
                 pending = []
                 next_scan += sonar.period_s
                 wanted = core.sonar_centre_rad(own, sonar.steer, sonar.half_sector_rad, sonar.max_range_m)
                 centre = sonar.centre_rad(wanted)
-            core.contacts = [estimate(tr, me, t, q) for tr in trk.tracks if tr.confirmed]
+            core.contacts = contacts_at(trk, own)
         out = core.step(own, t)
         phase = out.avoidance.phase if out.avoidance is not None else Phase.TRACK
         if phase != last_phase:
@@ -277,13 +279,6 @@ def nominal_arrival(scenario: Scenario, tick_hz: float = 25.0) -> float:
     return r.arrival_s
 
 
-def _coverage(own: OwnShip, sonar: SyntheticSonar, centre_rad: float = 0.0) -> SectorCoverage:
-    """What the sweep just ended could have seen (range and sector from the pose at its end)."""
-    return SectorCoverage(
-        own.north_m, own.east_m, own.heading_rad, centre_rad, sonar.half_sector_rad, sonar.max_range_m
-    )
-
-
 def _scan_slice(
     xs: dict[int, np.ndarray],
     own: OwnShip,
@@ -298,21 +293,6 @@ def _scan_slice(
     phase0 = (t % sonar.period_s) / sonar.period_s
     phase1 = phase0 + dt / sonar.period_s
     out = []
-
-    def det(r: float, b: float, strength: float) -> Detection:
-        return Detection(
-            stamp_s=t,
-            range_m=r,
-            bearing_rad=b,
-            strength=strength,
-            own_north_m=own.north_m,
-            own_east_m=own.east_m,
-            own_heading_rad=own.heading_rad,
-            range_sigma_m=sonar.range_sigma_m,
-            bearing_sigma_rad=sonar.bearing_sigma_rad,
-            heading_sigma_rad=sonar.heading_sigma_rad,
-        )
-
     for x in xs.values():
         dn, de = x[0] - own.north_m, x[1] - own.east_m
         r = math.hypot(dn, de)
@@ -324,8 +304,19 @@ def _scan_slice(
         if not phase0 <= where < phase1 or rng.random() > sonar.p_detect:
             continue
         noisy_b = b + rng.normal(0, sonar.bearing_sigma_rad) + rng.normal(0, sonar.heading_sigma_rad)
-        out.append(det(r + rng.normal(0, sonar.range_sigma_m), math.remainder(noisy_b, 2 * math.pi), 1.0))
+        noisy_r = r + rng.normal(0, sonar.range_sigma_m)
+        out.append(
+            detection(
+                own,
+                sonar.noise,
+                stamp_s=t,
+                range_m=noisy_r,
+                bearing_rad=math.remainder(noisy_b, 2 * math.pi),
+                strength=1.0,
+            )
+        )
     for _ in range(rng.poisson(sonar.clutter_per_scan * dt / sonar.period_s)):
         b = centre_rad + rng.uniform(-1, 1) * sonar.half_sector_rad
-        out.append(det(rng.uniform(5.0, sonar.max_range_m), b, 0.5))
+        r = rng.uniform(5.0, sonar.max_range_m)
+        out.append(detection(own, sonar.noise, stamp_s=t, range_m=r, bearing_rad=b, strength=0.5))
     return out
