@@ -10,11 +10,10 @@ the next CAN frame, bounded by the caller's timeout.
 from __future__ import annotations
 
 import logging
-import math
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -25,19 +24,21 @@ from autopilot import mission as missions
 from autopilot import params as parameters
 from autopilot import telemetry
 from autopilot.config import AutopilotConfig
-from autopilot.link import DATA_STREAMS, DEFAULT_RATES_HZ, Router, StreamScheduler, message_name
+from autopilot.link import DEFAULT_RATES_HZ, Router, StreamScheduler
+from autopilot.link_commands import LINK_COMMANDS, data_stream, link_command
 from autopilot.mission import MissionServer, Origin
+from autopilot.param_protocol import handle_param
 from autopilot.plan_worker import PlanWorker
+from autopilot.sonar_front import SonarFront
 from autopilot.vehicle import CycleOutput, VehicleCore
 from drivers.ahrs import AhrsDecodeError, ahrs_from_dronecan
 from drivers.canbus import PRIORITY_HIGH, DroneCANPort, data_type_id
 from drivers.dvl import DvlClient, DvlVelocity
-from drivers.ping360 import DetectorParams, Echo, Ping360Client, Pose, cfar, cluster
+from drivers.ping360 import Ping360Client
 from drivers.thrusters import ESC_COUNT, EscStatusSample, esc_status_from_dronecan, raw_command
 from drivers.tlog import JsonLinesWriter
-from estimation.contacts import ContactEstimate, estimate
-from estimation.navigation import Navigator, OwnShip
-from estimation.sweep import MeasurementNoise, Sector, contacts_at, detection, end_sweep, own_motion
+from estimation.contacts import ContactEstimate
+from estimation.navigation import Navigator
 from estimation.tracker import Tracker
 
 log = logging.getLogger(__name__)
@@ -45,12 +46,6 @@ log = logging.getLogger(__name__)
 AHRS_DTID = data_type_id(dronecan.uavcan.equipment.ahrs.Solution)
 ESC_STATUS_DTID = data_type_id(dronecan.uavcan.equipment.esc.Status)
 NODE_STATUS_DTID = data_type_id(dronecan.uavcan.protocol.NodeStatus)
-LINK_COMMANDS = (
-    mavlink.MAV_CMD_GET_HOME_POSITION,
-    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
-    mavlink.MAV_CMD_REQUEST_MESSAGE,
-    mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
-)
 ESC_STALE_S = 1.0
 
 
@@ -77,12 +72,7 @@ class AutopilotApp:
     faults: dict[str, int] = field(default_factory=dict)  # control cycles that raised, by exception type
     on_cycle: Callable[[CycleOutput], None] | None = None
     last_cycle: CycleOutput | None = None
-    tracker: Tracker = field(init=False)
-    contacts: list[ContactEstimate] = field(default_factory=list)  # confirmed, for avoidance and telemetry
-    _echoes: list[Echo] = field(default_factory=list)
-    # (end time, detections, confirmed track ids) of recent sweeps, for tests and diagnostics.
-    sweeps: deque[tuple[float, int, tuple[int, ...]]] = field(default_factory=lambda: deque(maxlen=1000))
-    _announced: set[int] = field(default_factory=set)
+    sonar_front: SonarFront = field(init=False)
     _defaults: AutopilotConfig = field(init=False)
     _last_ahrs_wall_s: float = field(default_factory=time.monotonic)
     _boot_wall_s: float = field(default_factory=time.monotonic)
@@ -103,8 +93,7 @@ class AutopilotApp:
             self.config = parameters.apply_overrides(self.config, stored, str(self.state_dir / "params.toml"))
         self.core = VehicleCore(self.config.core_params(), [])
         self.navigator = Navigator(self.config.navigation)
-        self.tracker = Tracker(self.config.tracker)
-        self._detector = DetectorParams()
+        self.sonar_front = SonarFront(Tracker(self.config.tracker), self.sonar, self.contact_log)
         origin = Origin(self.config.origin.lat_deg, self.config.origin.lon_deg)
         self.missions = MissionServer(origin, self.config.vehicle.system_id, self.config.vehicle.component_id)
         stored_items = missions.load(self._mission_path) if self.state_dir is not None else []
@@ -120,6 +109,19 @@ class AutopilotApp:
         rates = dict(DEFAULT_RATES_HZ)
         rates.update(self.config.mavlink.rates_hz)
         self.streams = StreamScheduler({k: v for k, v in rates.items() if v > 0})
+
+    @property
+    def tracker(self) -> Tracker:
+        return self.sonar_front.tracker
+
+    @property
+    def contacts(self) -> list[ContactEstimate]:
+        """Confirmed at the last sweep's end, as telemetry reports them."""
+        return self.sonar_front.contacts
+
+    @property
+    def sweeps(self) -> deque[tuple[float, int, tuple[int, ...]]]:
+        return self.sonar_front.sweeps
 
     @property
     def _mission_path(self) -> Path:
@@ -193,10 +195,7 @@ class AutopilotApp:
             self._failsafe_active = False
             self.core.announce("AHRS back")
         try:
-            if self.sonar is not None:
-                self._sonar_step(own)
-                # Between sweeps the contacts move on: predict each confirmed track to this cycle.
-                self.core.contacts = contacts_at(self.tracker, own)
+            self.sonar_front.step(own, self.core, self.config.sonar, self._reject)
             if self._planner is not None:
                 self._planner.pump(self.core.avoidance)
             out = self.core.step(own, own.stamp_s)
@@ -239,68 +238,6 @@ class AutopilotApp:
         else:
             log.debug("control cycle failed again: %s", err)
 
-    def _sonar_step(self, own: OwnShip) -> None:
-        """Run the sector scan; at the end of each sweep, detections -> tracker -> contact estimates."""
-        assert self.sonar is not None
-        c = self.config.sonar
-        pose = Pose(own.stamp_s, own.north_m, own.east_m, own.heading_rad, math.radians(c.heading_sigma_deg))
-        # The centre for the next sweep (it takes effect when the sweep under way ends).
-        profile = self.sonar.profile
-        self.sonar.steer(
-            self.core.sonar_centre_rad(own, c.steer, math.radians(profile.half_sector_deg), profile.range_m)
-        )
-        pings, swept = self.sonar.poll(time.monotonic(), pose)
-        for p in pings:
-            self._echoes += cfar(p, self._detector)
-        if not swept:
-            return
-        centre = self.sonar.swept_centre_rad  # of the sweep just ended, for its coverage
-        found = cluster(self._echoes, self.sonar.profile, self._detector)
-        self._echoes = []
-        noise = MeasurementNoise(
-            c.range_sigma_m, math.radians(c.bearing_sigma_deg), math.radians(c.heading_sigma_deg)
-        )
-        dets = [
-            detection(
-                d.pose,
-                noise,
-                stamp_s=d.stamp_s,
-                range_m=d.range_m,
-                bearing_rad=d.bearing_rad,
-                strength=d.strength,
-            )
-            for d in found
-        ]
-        sector = Sector(centre, math.radians(profile.half_sector_deg), profile.range_m)
-        confirmed = end_sweep(self.tracker, own, dets, sector, self.core.params.avoidance.safe_distance_m)
-        self.sweeps.append((own.stamp_s, len(dets), tuple(t.track_id for t in confirmed)))
-        log.debug(
-            "sweep t=%.1f dets=%s tracks=%s",
-            own.stamp_s,
-            [(round(d.range_m, 1), round(math.degrees(d.bearing_rad), 1), round(d.stamp_s, 1)) for d in dets],
-            [(t.track_id, t.confirmed, t.misses) for t in self.tracker.tracks],
-        )
-        self.contacts = [estimate(t, own_motion(own)) for t in confirmed]
-        if self.contact_log is not None:
-            ok = self.contact_log.write(
-                {
-                    "t_s": own.stamp_s,
-                    "own": {"north_m": own.north_m, "east_m": own.east_m, "heading_rad": own.heading_rad},
-                    "sector_centre_rad": centre,
-                    "detections": len(dets),
-                    "contacts": [asdict(e) for e in self.contacts],
-                }
-            )
-            if not ok:
-                self._reject("contact_log_not_finite")
-            self.contact_log.flush()
-        for e in self.contacts:
-            if e.track_id not in self._announced:
-                self._announced.add(e.track_id)
-                self.core.announce(
-                    f"Contact {e.track_id}: {e.distance_m:.0f} m, {math.degrees(e.bearing_rad) % 360:.0f} deg"
-                )
-
     def _watchdog(self) -> None:
         """No AHRS: no control. Send neutral commands at 20 Hz so the ESCs stop at once, and say so."""
         now = time.monotonic()
@@ -330,9 +267,10 @@ class AutopilotApp:
                 elif kind.startswith("PARAM_"):
                     self._param(msg, channel)
                 elif kind in ("COMMAND_LONG", "COMMAND_INT") and int(msg.command) in LINK_COMMANDS:
-                    self._link_command(msg, channel)
+                    for reply in link_command(msg, self.streams, self._build):
+                        self.router.send(reply, to=channel)
                 elif kind == "REQUEST_DATA_STREAM":
-                    self._data_stream(msg)
+                    data_stream(msg, self.streams, self.config.vehicle.system_id)
                 else:
                     for reply in self.core.handle(msg, now_vehicle):
                         self.router.send(reply, to=channel)
@@ -352,89 +290,21 @@ class AutopilotApp:
         self.core.announce(f"Mission: {max(0, len(self.missions.items) - 1)} items")
 
     def _param(self, msg: Any, channel: Any) -> None:
-        kind = msg.get_type()
-        if getattr(msg, "target_system", self.config.vehicle.system_id) != self.config.vehicle.system_id:
-            return
-        if kind == "PARAM_REQUEST_LIST":
-            for i in range(len(parameters.PARAMS)):
-                self.router.send(parameters.param_value(self.config, i), to=channel)
-        elif kind == "PARAM_REQUEST_READ":
-            index = int(msg.param_index)
-            if index < 0:
-                name = _param_name(msg.param_id)
-                index = next((i for i, p in enumerate(parameters.PARAMS) if p.name == name), -1)
-            if 0 <= index < len(parameters.PARAMS):
-                self.router.send(parameters.param_value(self.config, index), to=channel)
-            else:
-                self._reject("param_unknown")
-        elif kind == "PARAM_SET":
-            name = _param_name(msg.param_id)
-            spec = parameters.BY_NAME.get(name)
-            if spec is None:
-                self._reject("param_unknown")
-                self.core.announce(f"Param {name} unknown", mavlink.MAV_SEVERITY_WARNING)
-                return
-            try:
-                new = parameters.with_value(self.config, spec, float(msg.param_value))
-            except parameters.ParamError as err:
-                self._reject("param_range")
-                self.core.announce(str(err), mavlink.MAV_SEVERITY_WARNING)
-                new = self.config
-            else:
-                self.config = new
-                self.core.apply_params(new.core_params())
-                self.navigator.params = new.navigation
-                if self.state_dir is not None:
-                    parameters.save_overrides(self.state_dir / "params.toml", new, self._defaults)
-            index = parameters.PARAMS.index(spec)
-            # The reply carries the value now in force: the new one, or the old one if refused.
-            self.router.send(parameters.param_value(new, index))
-
-    def _link_command(self, msg: Any, channel: Any) -> None:
-        cmd = int(msg.command)
-        result = mavlink.MAV_RESULT_ACCEPTED
-        if cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-            name = message_name(int(msg.param1))
-            interval_us = float(msg.param2)
-            if name is None or name not in DEFAULT_RATES_HZ:
-                result = mavlink.MAV_RESULT_DENIED
-            elif interval_us == 0:
-                self.streams.reset(name)
-            elif interval_us < 0:
-                self.streams.set_rate(name, 0.0)
-            else:
-                self.streams.set_rate(name, min(50.0, 1e6 / interval_us))
-        elif cmd in (mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
-            name = (
-                "AUTOPILOT_VERSION"
-                if cmd != mavlink.MAV_CMD_REQUEST_MESSAGE
-                else message_name(int(msg.param1))
-            )
-            reply = self._build(name) if name is not None else None
-            if reply is None:
-                result = mavlink.MAV_RESULT_DENIED
-            else:
-                self.router.send(
-                    mavlink.MAVLink_command_ack_message(
-                        cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
-                    ),
-                    to=channel,
-                )
-                self.router.send(reply, to=channel)
-                return
-        self.router.send(
-            mavlink.MAVLink_command_ack_message(
-                cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
-            ),
-            to=channel,
-        )
-
-    def _data_stream(self, msg: Any) -> None:
-        if msg.target_system != self.config.vehicle.system_id:
-            return
-        names = DATA_STREAMS.get(int(msg.req_stream_id), ())
-        for name in names:
-            self.streams.set_rate(name, float(msg.req_message_rate) if msg.start_stop else 0.0)
+        out = handle_param(msg, self.config)
+        if out.rejected is not None:
+            self._reject(out.rejected)
+        if out.warning is not None:
+            self.core.announce(out.warning, mavlink.MAV_SEVERITY_WARNING)
+        if out.config is not self.config:
+            self.config = out.config
+            self.core.apply_params(out.config.core_params())
+            self.navigator.params = out.config.navigation
+            if self.state_dir is not None:
+                parameters.save_overrides(self.state_dir / "params.toml", out.config, self._defaults)
+        for reply in out.to_sender:
+            self.router.send(reply, to=channel)
+        for reply in out.to_all:
+            self.router.send(reply)
 
     # ---- MAVLink out --------------------------------------------------------------------------
     def _health(self) -> telemetry.Health:
@@ -484,15 +354,7 @@ class AutopilotApp:
     def close(self) -> None:
         self.dvl.close()
         self.can_port.close()
-        if self.sonar is not None:
-            self.sonar.close()
-        if self.contact_log is not None:
-            self.contact_log.close()
+        self.sonar_front.close()
         if self._planner is not None:
             self._planner.close()
         self.router.close()
-
-
-def _param_name(raw: Any) -> str:
-    text = raw.decode(errors="replace") if isinstance(raw, bytes) else str(raw)
-    return text.split("\x00")[0].strip()

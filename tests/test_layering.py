@@ -114,3 +114,11 @@ def test_no_isinstance_on_a_filter_kind():
     """The tracker's roles ask a filter through its protocol, never which kind it is."""
     for path in (ROOT / "estimation").rglob("*.py"):
         assert "isinstance(" not in path.read_text(), f"{path.relative_to(ROOT)} asks a type"
+
+
+@pytest.mark.parametrize("package", ["autopilot", "estimation"])
+def test_no_module_of_the_vehicle_over_400_lines(package):
+    """A module one reader can hold: past 400 lines, it is doing two things."""
+    for path in (ROOT / package).rglob("*.py"):
+        n = len(path.read_text().splitlines())
+        assert n <= 400, f"{path.relative_to(ROOT)}: {n} lines"

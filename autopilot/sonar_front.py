@@ -1,0 +1,108 @@
+"""The sonar's shell in the autopilot: pings -> echoes (CFAR) -> at each sweep's end, detections ->
+tracker -> contact estimates, the sector steered for the next sweep, and the contact log written."""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+
+from autopilot.config import SonarSection
+from autopilot.vehicle import VehicleCore
+from drivers.ping360 import DetectorParams, Echo, Ping360Client, Pose, cfar, cluster
+from drivers.tlog import JsonLinesWriter
+from estimation.contacts import ContactEstimate, estimate
+from estimation.navigation import OwnShip
+from estimation.sweep import MeasurementNoise, Sector, contacts_at, detection, end_sweep, own_motion
+from estimation.tracker import Tracker
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class SonarFront:
+    tracker: Tracker
+    client: Ping360Client | None = None
+    contact_log: JsonLinesWriter | None = None
+    contacts: list[ContactEstimate] = field(default_factory=list)  # confirmed at the last sweep's end
+    # (end time, detections, confirmed track ids) of recent sweeps, for tests and diagnostics.
+    sweeps: deque[tuple[float, int, tuple[int, ...]]] = field(default_factory=lambda: deque(maxlen=1000))
+    detector: DetectorParams = field(default_factory=DetectorParams)
+    _echoes: list[Echo] = field(default_factory=list)
+    _announced: set[int] = field(default_factory=set)
+
+    def step(self, own: OwnShip, core: VehicleCore, c: SonarSection, reject: Callable[[str], None]) -> None:
+        """Poll the sonar; at a sweep's end, track; then give ``core`` the contacts predicted to now."""
+        if self.client is None:
+            return
+        self._poll(own, core, c, reject)
+        # Between sweeps the contacts move on: predict each confirmed track to this cycle.
+        core.contacts = contacts_at(self.tracker, own)
+
+    def _poll(self, own: OwnShip, core: VehicleCore, c: SonarSection, reject: Callable[[str], None]) -> None:
+        assert self.client is not None
+        pose = Pose(own.stamp_s, own.north_m, own.east_m, own.heading_rad, math.radians(c.heading_sigma_deg))
+        # The centre for the next sweep (it takes effect when the sweep under way ends).
+        profile = self.client.profile
+        half_sector = math.radians(profile.half_sector_deg)
+        self.client.steer(core.sonar_centre_rad(own, c.steer, half_sector, profile.range_m))
+        pings, swept = self.client.poll(time.monotonic(), pose)
+        for p in pings:
+            self._echoes += cfar(p, self.detector)
+        if not swept:
+            return
+        centre = self.client.swept_centre_rad  # of the sweep just ended, for its coverage
+        found = cluster(self._echoes, profile, self.detector)
+        self._echoes = []
+        noise = MeasurementNoise(
+            c.range_sigma_m, math.radians(c.bearing_sigma_deg), math.radians(c.heading_sigma_deg)
+        )
+        dets = [
+            detection(
+                d.pose,
+                noise,
+                stamp_s=d.stamp_s,
+                range_m=d.range_m,
+                bearing_rad=d.bearing_rad,
+                strength=d.strength,
+            )
+            for d in found
+        ]
+        sector = Sector(centre, half_sector, profile.range_m)
+        confirmed = end_sweep(self.tracker, own, dets, sector, core.params.avoidance.safe_distance_m)
+        self.sweeps.append((own.stamp_s, len(dets), tuple(t.track_id for t in confirmed)))
+        log.debug(
+            "sweep t=%.1f dets=%s tracks=%s",
+            own.stamp_s,
+            [(round(d.range_m, 1), round(math.degrees(d.bearing_rad), 1), round(d.stamp_s, 1)) for d in dets],
+            [(t.track_id, t.confirmed, t.misses) for t in self.tracker.tracks],
+        )
+        self.contacts = [estimate(t, own_motion(own)) for t in confirmed]
+        if self.contact_log is not None:
+            ok = self.contact_log.write(
+                {
+                    "t_s": own.stamp_s,
+                    "own": {"north_m": own.north_m, "east_m": own.east_m, "heading_rad": own.heading_rad},
+                    "sector_centre_rad": centre,
+                    "detections": len(dets),
+                    "contacts": [asdict(e) for e in self.contacts],
+                }
+            )
+            if not ok:
+                reject("contact_log_not_finite")
+            self.contact_log.flush()
+        for e in self.contacts:
+            if e.track_id not in self._announced:
+                self._announced.add(e.track_id)
+                core.announce(
+                    f"Contact {e.track_id}: {e.distance_m:.0f} m, {math.degrees(e.bearing_rad) % 360:.0f} deg"
+                )
+
+    def close(self) -> None:
+        if self.client is not None:
+            self.client.close()
+        if self.contact_log is not None:
+            self.contact_log.close()
