@@ -41,18 +41,27 @@ class PlanContext:
     limits: Limits
     first_seen_m: dict[int, float]
 
-    def roll(self, speed_mps: float, side: int, **kw: object) -> Outcome:
-        p = self.params
+    def roll(
+        self,
+        speed_mps: float,
+        side: int,
+        *,
+        give_up_loss_s: float = math.inf,
+        held_rad: float | None = None,
+        hold: bool = False,
+    ) -> Outcome:
         return rollout(
             self.own,
             self.goal,
             self.threats,
-            params=p,
+            params=self.params,
             limits=self.limits,
             cruise_mps=self.cruise_mps,
             speed_mps=speed_mps,
             side=side,
-            **kw,  # type: ignore[arg-type]
+            give_up_loss_s=give_up_loss_s,
+            held_rad=held_rad,
+            hold=hold,
         )
 
 

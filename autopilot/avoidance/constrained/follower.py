@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 from autopilot.avoidance.constrained.planner import PendingPlan, PlanRequest
-from autopilot.avoidance.constrained.score import Plan, score
+from autopilot.avoidance.constrained.score import Plan, Score, score
 from autopilot.avoidance.constrained.state import ManoeuvreState
 from autopilot.avoidance.forbidden import (
     admissible,
@@ -50,17 +50,29 @@ class Constrained:
     def new_state(self) -> ManoeuvreState:
         return ManoeuvreState()
 
-    def _request(self, st: ManoeuvreState, s: Situation, desired_rad: float, **kw: object) -> PendingPlan:
+    def _request(
+        self,
+        st: ManoeuvreState,
+        s: Situation,
+        desired_rad: float,
+        *,
+        goal: tuple[float, float] | None = None,
+        going: tuple[int, float, float | None] | None = None,
+        returning: bool = False,
+        fresh: bool = False,
+    ) -> PendingPlan:
         req = PlanRequest(
             s.own,
             desired_rad,
             s.cruise_mps,
-            kw.pop("goal", s.goal),
-            s.threats,  # type: ignore[arg-type]
+            s.goal if goal is None else goal,
+            s.threats,
             self.params,
             self.limits,
             st.first_seen_m,
-            **kw,  # type: ignore[arg-type]
+            going=going,
+            returning=returning,
+            fresh=fresh,
         )
         pending = PendingPlan(req)
         if not st.defer_plans:
@@ -191,12 +203,12 @@ class Constrained:
             p = self.params
             hold = st.hold_rad is not None
 
-            def roll(w: int) -> float:
+            def roll(w: int) -> Score:
                 out = rollout(
                     own, st.goal, threats, params=p, limits=self.limits, cruise_mps=cruise_mps,
                     speed_mps=speed_mps, side=st.side, way=w, held_rad=held_rad, hold=hold,
                 )  # fmt: skip
-                return score(out, threats, p)  # type: ignore[return-value]
+                return score(out, threats, p)
 
             reverse, go_on = roll(0), roll(way)
             st.way = way if go_on < reverse else -way
