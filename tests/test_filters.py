@@ -9,8 +9,8 @@ import pytest
 from filterpy.kalman import KalmanFilter
 
 from autopilot.avoidance.params import AvoidanceParams
-from estimation.filters import FILTERS, Modes, Update
-from estimation.filters.ekf import gaussian_log_likelihood
+from estimation.filters import FILTERS, Update
+from estimation.filters.single import SingleModel
 from estimation.models import Detection, check_covariance, initial_state, transition
 from estimation.params import TrackerParams
 from estimation.sweep import MeasurementNoise, PingPose, detection
@@ -19,50 +19,24 @@ from sitl.scenario import Scenario, packaged_scenario
 from ukwial.lab.encounter import run_encounter
 
 
-class ConvertedKf:
+class ConvertedKf(SingleModel):
     """A trivial fourth filter: a linear Kalman filter on the detection converted to north/east."""
 
     def __init__(self, x0: np.ndarray, P0: np.ndarray, params: TrackerParams) -> None:
-        self.kf = KalmanFilter(dim_x=4, dim_z=2)
-        self.kf.x, self.kf.P = x0.copy(), P0.copy()
+        super().__init__(KalmanFilter(dim_x=4, dim_z=2), x0.copy(), P0.copy(), params.accel_noise_mps2)
         self.kf.H = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0]])
-        self.q = params.accel_noise_mps2
-
-    @property
-    def x(self) -> np.ndarray:
-        return self.kf.x
-
-    @property
-    def cov(self) -> np.ndarray:
-        return self.kf.P
-
-    def begin_scan(self) -> None:
-        pass
 
     def predict(self, dt: float) -> None:
-        F, Q = transition(dt, self.q)
+        F, Q = transition(dt, self.accel_noise_mps2)
         self.kf.predict(F=F, Q=Q)
         self.kf.P = check_covariance(self.kf.P)
 
     def update(self, det: Detection) -> Update:
         z, P = initial_state(det, 0.0)
         self.kf.update(z[:2], R=P[:2, :2])
-        y = np.ravel(self.kf.y)
-        nis = float(y @ self.kf.SI @ y)
+        u = self.updated()
         # The density in range-bearing space, as the track score expects: |d(n, e)/d(r, b)| = r.
-        return Update(nis, gaussian_log_likelihood(nis, self.kf.S) + math.log(det.range_m))
-
-    def check(self) -> None:
-        self.kf.P = check_covariance(self.kf.P)
-
-    def miss(self) -> None:
-        pass
-
-    def modes(self) -> Modes:
-        return Modes(np.array([1.0]), self.kf.x[None], self.kf.P[None], np.array([self.q]))
-
-    def reset(self, x: np.ndarray, P: np.ndarray) -> None:
-        self.kf.x, self.kf.P = x, P
+        return Update(u.nis, u.log_likelihood + math.log(det.range_m))
 
 
 NOISE = MeasurementNoise(0.3, math.radians(1.0))

@@ -7,8 +7,8 @@ import math
 import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
-from estimation.filters.base import Modes, Update
-from estimation.filters.ekf import gaussian_log_likelihood
+from estimation.filters.base import Update
+from estimation.filters.single import SingleModel
 from estimation.models import Detection, check_covariance, measure, noise, residual, transition
 from estimation.params import TrackerParams
 
@@ -31,24 +31,11 @@ def make_ukf() -> UnscentedKalmanFilter:
     )
 
 
-class Ukf:
+class Ukf(SingleModel):
     """Range-bearing UKF on (n, e, vn, ve); its update is not in Joseph form, so ``check`` matters."""
 
     def __init__(self, x0: np.ndarray, P0: np.ndarray, params: TrackerParams) -> None:
-        self.kf = make_ukf()
-        self.kf.x, self.kf.P = x0, P0
-        self.accel_noise_mps2 = params.accel_noise_mps2
-
-    @property
-    def x(self) -> np.ndarray:
-        return self.kf.x
-
-    @property
-    def cov(self) -> np.ndarray:
-        return self.kf.P
-
-    def begin_scan(self) -> None:
-        pass
+        super().__init__(make_ukf(), x0, P0, params.accel_noise_mps2)
 
     def predict(self, dt: float) -> None:
         self.kf.Q = transition(dt, self.accel_noise_mps2)[1]
@@ -59,18 +46,4 @@ class Ukf:
         # The sigma points must be those of the current state (a predict may have been a no-op).
         self.kf.sigmas_f = self.kf.points_fn.sigma_points(self.kf.x, self.kf.P)
         self.kf.update(np.array([det.range_m, det.bearing_rad]), R=noise(det), hx=lambda x: measure(x, det))
-        y = np.ravel(self.kf.y)
-        nis = float(y @ self.kf.SI @ y)
-        return Update(nis, gaussian_log_likelihood(nis, self.kf.S))
-
-    def check(self) -> None:
-        self.kf.P = check_covariance(self.kf.P)
-
-    def miss(self) -> None:
-        pass
-
-    def modes(self) -> Modes:
-        return Modes(np.array([1.0]), self.kf.x[None], self.kf.P[None], np.array([self.accel_noise_mps2]))
-
-    def reset(self, x: np.ndarray, P: np.ndarray) -> None:
-        self.kf.x, self.kf.P = x, P
+        return self.updated()

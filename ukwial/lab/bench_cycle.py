@@ -32,8 +32,9 @@ from autopilot.sonar_steering import watch_centre
 from drivers import strict_json
 from estimation.navigation import OwnShip
 from estimation.params import TrackerParams
-from estimation.sweep import MeasurementNoise, PingPose, Sector, contacts_at, detection, end_sweep
+from estimation.sweep import Sector, contacts_at, end_sweep
 from estimation.tracker import Tracker
+from ukwial.lab.synthetic import CROWD_NOISE, seen_ahead
 
 RATE_HZ = 50.0
 SWEEP_S = 8.1
@@ -70,17 +71,7 @@ def measure(n: int, seconds: float, seed: int) -> dict[str, Any]:
             next_sweep += SWEEP_S
             dets = []
             for p in pos:
-                dn, de = p[0] - me[0], p[1] - me[1]
-                dets.append(
-                    detection(
-                        PingPose(me[0], me[1]),
-                        MeasurementNoise(0.3, math.radians(1.0), math.radians(0.2)),
-                        stamp_s=t,
-                        range_m=math.hypot(dn, de) + rng.normal(0, 0.3),
-                        bearing_rad=math.atan2(de, dn) + rng.normal(0, math.radians(1.0)),
-                        strength=1.0,
-                    )
-                )
+                dets.append(seen_ahead(p, me, t, CROWD_NOISE, rng))
             s0 = time.perf_counter()
             # As the autopilot runs it: with the sweep's coverage (the gate's P_in and the misses).
             end_sweep(tracker, ship, dets, SECTOR, 25.0)

@@ -35,6 +35,7 @@ from estimation.params import TrackerParams
 from estimation.pcrlb import information_recursion, kinematics_bound
 from estimation.sweep import MeasurementNoise, PingPose, detection
 from estimation.tracker import Tracker
+from ukwial.lab.synthetic import CROWD_NOISE, seen_ahead
 
 
 @dataclass(frozen=True)
@@ -311,17 +312,7 @@ def many_contacts(n: int, scans: int, rng) -> list[list[Detection]]:
         dets = []
         for i, s in enumerate(starts):
             x = contact_state(t, start=(s[0] + 60.0, s[1]), course_deg=90.0 + 7.0 * i, speed=0.5)
-            dn, de = x[0] - own[0], x[1] - own[1]
-            dets.append(
-                detection(
-                    PingPose(own[0], own[1]),
-                    MeasurementNoise(0.3, math.radians(1.0), math.radians(0.2)),
-                    stamp_s=t,
-                    range_m=math.hypot(dn, de) + rng.normal(0, 0.3),
-                    bearing_rad=math.atan2(de, dn) + rng.normal(0, math.radians(1.0)),
-                    strength=1.0,
-                )
-            )
+            dets.append(seen_ahead(x, own, t, CROWD_NOISE, rng))
         out.append(dets)
     return out
 
