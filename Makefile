@@ -6,7 +6,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 OUT ?= out/demo
 
-.PHONY: venv demo test unit sitl-test lint bench deb-deps clean
+.PHONY: venv demo test unit sitl-test lint bench bench-deps deb-deps clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -36,7 +36,11 @@ sitl-test: venv deb-deps
 
 test: venv deb-deps lint unit sitl-test
 
-bench: venv deb-deps
+# Stone Soup and CasADi: the tracking bench's comparison and the avoidance bench's optimum.
+bench-deps: venv
+	$(BIN)/pip install -q -e '.[test,bench]'
+
+bench: bench-deps deb-deps
 	$(BIN)/ukwial bench loop --out out/bench
 	deploy/with-vcan -- $(BIN)/ukwial bench loop --can socketcan:vcan0 --out out/bench-vcan0
 

@@ -15,6 +15,12 @@ def test_tracking_bench_smoke(tmp_path):
         assert all(math.isfinite(v) and v > 0 for v in saved["rmse_over_sqrt_pcrlb"][case].values())
     assert 0.0 <= saved["anees_in_band_fraction"] <= 1.0 and 0.0 <= saved["anis_in_band_fraction"] <= 1.0
     assert set(saved["ms_per_scan"]["ours"]) == {"1", "3"}
+    for case in ("clean", "cluttered"):
+        for name, (lo, hi) in saved["rmse_over_sqrt_pcrlb_95_interval"][case].items():
+            assert lo <= saved["rmse_over_sqrt_pcrlb"][case][name] <= hi, (case, name)
+    comparison = saved["stonesoup_comparison"]
+    assert comparison["run"] == (saved["ms_per_scan"]["stonesoup"]["1"] is not None)
+    assert comparison["run"] or "pip install" in comparison["why_not"]
     assert (tmp_path / "rmse_vs_pcrlb.png").stat().st_size > 1000
     assert result["clean"]["confirmation_latency_scans"]["never"] == 0
     assert saved["filter"] == "imm" and set(saved["other_filters"]) == {"ekf", "ukf"}

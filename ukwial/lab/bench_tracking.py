@@ -16,7 +16,9 @@ the sector. Fixed seeds. Reported after convergence (scan 10 on):
 
 from __future__ import annotations
 
+import importlib.util
 import math
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -230,20 +232,19 @@ def bound(sc: BenchScenario, truth: list[np.ndarray]) -> list[np.ndarray]:
     return [kinematics_bound(c, x, o) ** 2 for c, x, o in zip(covs, truth, own, strict=True)]
 
 
-def evaluate(
-    sc: BenchScenario,
-    runs: int,
-    seed0: int,
-    params: TrackerParams | None = None,
-    threat_distance_m: float | None = None,
-) -> dict[str, Any]:
-    results = [one_run(seed0 + i, sc, params, threat_distance_m) for i in range(runs)]
-    # The PCRLB is an expectation over trajectories: average the per-trajectory bounds.
-    bounds = list(np.sqrt(np.mean([bound(sc, r["truth"]) for r in results], axis=0)))
-    k0 = sc.converged_from
+STONESOUP_MISSING = "Stone Soup is not installed: pip install -e '.[bench]' (make bench-deps)"
+BOOTSTRAP = 200  # resamples of the runs for each ratio's interval
+
+
+def rmse_ratios(
+    results: list[dict[str, Any]], run_bounds: list[list[np.ndarray]], k0: int, scans: int
+) -> tuple[dict[str, float], list[Any], list[np.ndarray]]:
+    """RMSE / sqrt(PCRLB) of (D, N, V, psi) over the scans from ``k0``, with the per-scan RMSE and
+    bound. The PCRLB is an expectation over trajectories: the per-trajectory bounds are averaged."""
+    bounds = list(np.sqrt(np.mean(run_bounds, axis=0)))
     ratios = {}
-    per_step = []
-    for k in range(sc.scans):
+    per_step: list[Any] = []
+    for k in range(scans):
         errs = [r["err"][k] for r in results if r["err"][k] is not None]
         if not errs:
             per_step.append(None)
@@ -254,7 +255,32 @@ def evaluate(
     for i, name in enumerate(("D", "N", "V", "psi")):
         num = np.sqrt(np.mean([rm[i] ** 2 for rm, _ in after]))
         den = np.sqrt(np.mean([b[i] ** 2 for _, b in after]))
-        ratios[name] = round(float(num / den), 3)
+        ratios[name] = float(num / den)
+    return ratios, per_step, bounds
+
+
+def evaluate(
+    sc: BenchScenario,
+    runs: int,
+    seed0: int,
+    params: TrackerParams | None = None,
+    threat_distance_m: float | None = None,
+) -> dict[str, Any]:
+    results = [one_run(seed0 + i, sc, params, threat_distance_m) for i in range(runs)]
+    run_bounds = [bound(sc, r["truth"]) for r in results]
+    k0 = sc.converged_from
+    ratios, per_step, bounds = rmse_ratios(results, run_bounds, k0, sc.scans)
+    ratios = {name: round(v, 3) for name, v in ratios.items()}
+    # The Monte Carlo interval of each ratio: the runs resampled with replacement (bootstrap).
+    boot_rng = np.random.default_rng(seed0 + 777)
+    draws = []
+    for _ in range(BOOTSTRAP):
+        pick = boot_rng.integers(0, runs, runs)
+        draws.append(rmse_ratios([results[i] for i in pick], [run_bounds[i] for i in pick], k0, sc.scans)[0])
+    intervals = {
+        name: [round(float(np.percentile([d[name] for d in draws], q)), 3) for q in (2.5, 97.5)]
+        for name in ratios
+    }
 
     def band_fraction(key: str, dof: int) -> tuple[float, list[float], list[float]]:
         """The fraction of scans whose average over the runs that have a value lies in the two-sided
@@ -282,6 +308,7 @@ def evaluate(
     hours = runs * sc.scans * sc.period_s / 3600.0
     return {
         "rmse_over_sqrt_pcrlb": ratios,
+        "rmse_over_sqrt_pcrlb_95_interval": intervals,
         "anees_in_band_fraction": round(nees_frac, 3),
         "anees_band": nees_band,
         "anis_in_band_fraction": round(nis_frac, 3),
@@ -370,6 +397,9 @@ def run_tracking_bench(
         for kind in ("ekf", "imm")
     }
     versus = accuracy_against_stonesoup(runs, seed)
+    stonesoup_run = importlib.util.find_spec("stonesoup") is not None
+    if not stonesoup_run:
+        print(f"bench tracking: {STONESOUP_MISSING}; its columns are null", file=sys.stderr)
     swaps = crossing_swaps(max(10, runs // 2), seed + 20_000)
     result = {
         "runs": runs,
@@ -378,6 +408,10 @@ def run_tracking_bench(
             "clean": clean.pop("rmse_over_sqrt_pcrlb"),
             "cluttered": cluttered.pop("rmse_over_sqrt_pcrlb"),
         },
+        "rmse_over_sqrt_pcrlb_95_interval": {
+            "clean": clean.pop("rmse_over_sqrt_pcrlb_95_interval"),
+            "cluttered": cluttered.pop("rmse_over_sqrt_pcrlb_95_interval"),
+        },
         "anees_in_band_fraction": clean["anees_in_band_fraction"],
         "anis_in_band_fraction": clean["anis_in_band_fraction"],
         "ms_per_scan": timing,
@@ -385,6 +419,10 @@ def run_tracking_bench(
         "other_filters": alternatives,
         "manoeuvring_contact": turning,
         "versus_stonesoup": versus,
+        "stonesoup_comparison": {
+            "run": stonesoup_run,
+            "why_not": None if stonesoup_run else STONESOUP_MISSING,
+        },
         "crossing_track_swaps": swaps,
         "clean": clean,
         "cluttered": cluttered,
@@ -404,8 +442,10 @@ def run_tracking_bench(
                     "rmse_over_sqrt_pcrlb",
                     "anees_in_band_fraction",
                     "anis_in_band_fraction",
+                    "rmse_over_sqrt_pcrlb_95_interval",
                     "ms_per_scan",
                     "manoeuvring_contact",
+                    "stonesoup_comparison",
                 )
             },
             indent=1,
