@@ -29,6 +29,7 @@ from autopilot.sonar_steering import DEFAULT_STEERING
 from drivers import strict_json
 from sitl.contacts import ContactSpec, Manoeuvre
 from sitl.scenario import Scenario, SimSpec, TrackSpec, VehicleStart
+from ukwial.lab.consistency import summarise_checks
 from ukwial.lab.encounter import SyntheticSonar, nominal_arrival, run_encounter
 
 KINDS = (
@@ -155,6 +156,7 @@ def one(job: tuple[int, float, str]) -> dict[str, Any]:
         "arrived": r.arrival_s is not None,
         "p_detect": round(sonar.p_detect, 3),
         "clutter_per_scan": round(sonar.clutter_per_scan, 3),
+        "cpa_checks": r.cpa_checks,
     }
 
 
@@ -246,6 +248,7 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
         }
         if len(losses)
         else {},
+        "cpa_sigma_consistency": summarise_checks([c["z"] for r in done for c in r.get("cpa_checks", [])]),
         "kinds": dict(Counter(r["kind"] for r in rows)),
         "per_kind": per_kind,
     }
@@ -267,6 +270,7 @@ def table(s: dict[str, Any]) -> str:
         "| time loss p10 / p50 / p90 / p99 / max | "
         + " / ".join(f"{v:.1f}" for v in s["time_loss_s"].values())
         + " s |",
+        cpa_sigma_row(s["cpa_sigma_consistency"]),
         *(f"| raised: seed {e['seed']} | {e['error'][:120].replace('|', '/')} |" for e in s["errors"]),
         "",
         "| kind | runs | CPA < D_b | CPA < 0.9 D_b | collisions | min CPA / D_b | median time loss |",
@@ -278,6 +282,17 @@ def table(s: dict[str, Any]) -> str:
             f"{k['min_cpa_over_d_b']} | {k['time_loss_s_median']} s |"
         )
     return "\n".join(lines) + "\n"
+
+
+def cpa_sigma_row(c: dict[str, Any]) -> str:
+    """The table's line for :func:`ukwial.lab.consistency.summarise_checks`."""
+    if not c["n"]:
+        return "| CPA sigma at manoeuvre starts | n/a (no manoeuvre on a tracked contact) |"
+    lo, hi = c["mean_z2_band"]
+    return (
+        f"| CPA sigma at manoeuvre starts: mean z^2 (95 % band) / mean z / within 1.96 | "
+        f"{c['mean_z2']} ({lo}-{hi}) / {c['mean_z']} / {100 * c['fraction_within_1_96']:.1f} % of {c['n']} |"
+    )
 
 
 def _plot(out: Path, rows: list[dict[str, Any]]) -> None:

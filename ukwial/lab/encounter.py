@@ -31,6 +31,7 @@ from sitl.contacts import contact_state
 from sitl.model import VehicleModel
 from sitl.scenario import Scenario
 from sitl.simulator import Simulator
+from ukwial.lab.consistency import cpa_checks
 
 OWN_RADIUS_M = 0.8  # half the UKWIAL's 1.4 x 0.8 m envelope diagonal, rounded
 
@@ -87,6 +88,8 @@ class EncounterResult:
     predicted: dict[str, Any] | None
     final_cross_track_m: float
     series: dict[str, list[float]] = field(default_factory=dict, repr=False)
+    # Tracked feed: the predicted miss distance against the truth's as each manoeuvre starts.
+    cpa_checks: list[dict[str, Any]] = field(default_factory=list, repr=False)
 
     def row(self) -> dict[str, Any]:
         return {
@@ -171,6 +174,7 @@ def run_encounter(
     t0 = tp = arrival = None
     turned = 0.0
     pending: list[Detection] = []
+    checks: list[dict[str, Any]] = []
     next_scan = sonar.period_s
     centre = 0.0  # of the sweep under way, off the bow
     last_phase = Phase.TRACK
@@ -210,6 +214,8 @@ def run_encounter(
         out = core.step(own, t)
         phase = out.avoidance.phase if out.avoidance is not None else Phase.TRACK
         if phase != last_phase:
+            if last_phase == Phase.TRACK and feed == "tracked":
+                checks += cpa_checks(trk.tracks, xs, me, t, trk.params.accel_noise_mps2)
             if last_phase == Phase.TRACK and t0 is None:
                 t0 = t
             if last_phase == Phase.TURN and tp is None and t0 is not None:
@@ -268,6 +274,7 @@ def run_encounter(
         prediction_row(pred),
         float(cross),
         series if keep_series else {},
+        checks,
     )
 
 
