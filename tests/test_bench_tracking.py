@@ -33,3 +33,12 @@ def test_tracking_bench_smoke(tmp_path):
         turning = saved["manoeuvring_contact"][kind]
         assert turning["runs"] == 20 and 0.0 <= turning["lost_after_turn_fraction"] <= 1.0
         assert turning["position_rmse_after_turn_m"] > 0
+
+
+def test_the_x_crossing_keeps_identities_where_the_contacts_are_told_apart():
+    """Issue 25's X crossing: at most 0.05 swaps per run. Judged only while the truths are 10 m apart;
+    the flips of the nearest truth as they pass within a metre are not the tracker's."""
+    from ukwial.lab.bench_tracking import crossing_swaps
+
+    x = crossing_swaps(20, 20_000)
+    assert x["crossing_deg"] == 160.0 and x["swaps_per_run"] <= 0.05

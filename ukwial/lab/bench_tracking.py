@@ -401,6 +401,7 @@ def run_tracking_bench(
     if not stonesoup_run:
         print(f"bench tracking: {STONESOUP_MISSING}; its columns are null", file=sys.stderr)
     swaps = crossing_swaps(max(10, runs // 2), seed + 20_000)
+    shallow = crossing_swaps(max(10, runs // 2), seed + 20_000, crossing_deg=30.0, bisector_deg=90.0)
     result = {
         "runs": runs,
         "seed": seed,
@@ -424,6 +425,7 @@ def run_tracking_bench(
             "why_not": None if stonesoup_run else STONESOUP_MISSING,
         },
         "crossing_track_swaps": swaps,
+        "shallow_crossing_track_swaps": shallow,
         "clean": clean,
         "cluttered": cluttered,
         "cluttered_threat_confirmation_d_b_25": {
@@ -485,10 +487,31 @@ def _plot(out: Path, clean: dict[str, Any], sc: BenchScenario) -> None:
     plt.close(fig)
 
 
-def crossing_swaps(runs: int, seed: int, params: TrackerParams | None = None) -> dict[str, float]:
-    """Two contacts crossing ahead (X pattern, 0.5 m/s each, meeting 35 m ahead at t = 60 s): how often
-    a confirmed track changes from one contact to the other (a swap), by nearest-truth assignment."""
+CROSSING_MEET = np.array([94.8, 0.0])  # where the two contacts meet at t = 60 s, 35 m ahead
+UNAMBIGUOUS_M = 10.0  # truths at least this far apart: a track near one is that one's
+
+
+def crossing_swaps(
+    runs: int,
+    seed: int,
+    params: TrackerParams | None = None,
+    crossing_deg: float = 160.0,
+    bisector_deg: float = 180.0,
+) -> dict[str, float]:
+    """Two contacts at 0.5 m/s whose courses, either side of ``bisector_deg``, cross at ``crossing_deg``
+    (160 about south: the X, one heading east and one west; 30 about east: a shallow crossing that keeps
+    them within 10 m of each other for 40 s), meeting 35 m ahead at t = 60 s: how often
+    a confirmed track changes from one contact to the other (a swap), by nearest-truth assignment.
+
+    A track's contact is judged only while the truths are ``UNAMBIGUOUS_M`` apart: as they pass
+    within a metre or two, the truth nearest a track that follows its own contact flips with the
+    noise, and counting those flips (0.44 per run in the X) measured the bench, not the tracker."""
     sc = BenchScenario()
+    courses = (bisector_deg - crossing_deg / 2, bisector_deg + crossing_deg / 2)
+    starts = [
+        tuple(CROSSING_MEET - 60.0 * 0.5 * np.array([math.cos(math.radians(c)), math.sin(math.radians(c))]))
+        for c in courses
+    ]
     swaps = 0
     for i in range(runs):
         rng = np.random.default_rng(seed + i)
@@ -498,11 +521,14 @@ def crossing_swaps(runs: int, seed: int, params: TrackerParams | None = None) ->
             t = k * sc.period_s
             own = own_state(t)
             truths = [
-                contact_state(t, start=(100.0, -30.0), course_deg=100.0, speed=0.5),
-                contact_state(t, start=(100.0, 30.0), course_deg=260.0, speed=0.5),
+                contact_state(t, start=st, course_deg=c, speed=0.5)
+                for st, c in zip(starts, courses, strict=True)
             ]
             dets = [d for x in truths if (d := detect(x, own, t, sc, rng)) is not None]
             rng.shuffle(dets)
+            if math.hypot(*(truths[0][:2] - truths[1][:2])) < UNAMBIGUOUS_M:
+                tracker.step(t, dets)
+                continue
             for tr in tracker.step(t, dets):
                 j = int(np.argmin([np.hypot(*(tr.x[:2] - x[:2])) for x in truths]))
                 if np.hypot(*(tr.x[:2] - truths[j][:2])) > 5.0:
@@ -510,7 +536,12 @@ def crossing_swaps(runs: int, seed: int, params: TrackerParams | None = None) ->
                 if owner.setdefault(tr.track_id, j) != j:
                     swaps += 1
                     owner[tr.track_id] = j
-    return {"runs": runs, "swaps": swaps, "swaps_per_run": round(swaps / runs, 3)}
+    return {
+        "runs": runs,
+        "crossing_deg": crossing_deg,
+        "swaps": swaps,
+        "swaps_per_run": round(swaps / runs, 3),
+    }
 
 
 def turning_contact(t: float, turn_s: float, turn_deg: float) -> np.ndarray:
