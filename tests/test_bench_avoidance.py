@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from estimation.params import TrackerParams
 from sitl.contacts import ContactSpec
 from ukwial.lab.campaign import KINDS, draw, one, one_recorded, summarise, table
 from ukwial.lab.optimal import solve
@@ -50,7 +51,7 @@ def test_campaign_draws_every_kind_with_visible_threatening_contacts():
 
 
 def test_campaign_run_and_table():
-    row = one((1, 351.0, "bow"))  # a crossing from starboard, tracker in the loop
+    row = one((1, 351.0, "bow", TrackerParams()))  # a crossing from starboard, tracker in the loop
     assert row["kind"] == "crossing_starboard" and row["arrived"]
     s = summarise([row, {**row, "seed": 2, "cpa_over_d_b": 0.5, "collision": True}])
     assert s["runs"] == 2 and s["collisions"] == 1 and s["fraction_cpa_below_d_b"] == 0.5
@@ -58,11 +59,12 @@ def test_campaign_run_and_table():
 
 
 def test_a_run_that_raises_is_kept_as_a_failure_and_the_others_still_count():
-    bad = one_recorded((3, 351.0, "sideways"))  # an unknown sector steering raises in the run
+    # An unknown sector steering raises in the run.
+    bad = one_recorded((3, 351.0, "sideways", TrackerParams()))
     assert bad["seed"] == 3 and bad["kind"] == draw(3)[0]
     assert bad["error"].startswith("ValueError") and "sideways" in bad["error"]
     # A seed the draw itself rejects is kept too, of an unknown kind (it aborted the campaign before).
-    undrawn = one_recorded((-1, 351.0, "watch"))
+    undrawn = one_recorded((-1, 351.0, "watch", TrackerParams()))
     assert undrawn["kind"] == "unknown" and undrawn["error"].startswith("ValueError")
     good = {
         "seed": 1,

@@ -101,8 +101,18 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 def _cmd_campaign(args: argparse.Namespace) -> int:
     from ukwial.lab.campaign import run_campaign
 
+    tracker = None
+    if args.config:
+        from autopilot.config import AutopilotConfig
+
+        tracker = AutopilotConfig.load(args.config).tracker
     summary = run_campaign(
-        Path(args.out), runs=args.runs, seed0=args.seed, workers=args.workers, steer=args.steer
+        Path(args.out),
+        runs=args.runs,
+        seed0=args.seed,
+        workers=args.workers,
+        steer=args.steer,
+        tracker=tracker,
     )
     return 0 if summary["collisions"] == 0 and not summary["errors"] else 1
 
@@ -188,6 +198,9 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--seed", type=int, default=0, help="first seed")
     c.add_argument("--workers", type=int, default=2)
     c.add_argument("--steer", choices=STEERING, default=DEFAULT_STEERING, help="the sonar sector's steering")
+    c.add_argument(
+        "--config", help="autopilot TOML whose [tracker] the runs use (default: built-in defaults)"
+    )
     c.add_argument("--out", required=True)
     c.set_defaults(func=_cmd_campaign)
 

@@ -18,7 +18,7 @@ import sys
 import traceback
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +27,7 @@ import numpy as np
 from autopilot.avoidance.params import AvoidanceParams
 from autopilot.sonar_steering import DEFAULT_STEERING
 from drivers import strict_json
+from estimation.params import TrackerParams
 from sitl.contacts import ContactSpec, Manoeuvre
 from sitl.scenario import Scenario, SimSpec, TrackSpec, VehicleStart
 from ukwial.lab.consistency import summarise_checks
@@ -131,8 +132,11 @@ def draw(seed: int) -> tuple[str, Scenario, float, SyntheticSonar]:
     return kind, sc, d_b, sonar
 
 
-def one(job: tuple[int, float, str]) -> dict[str, Any]:
-    seed, nominal, steer = job
+Job = tuple[int, float, str, TrackerParams]
+
+
+def one(job: Job) -> dict[str, Any]:
+    seed, nominal, steer, tracker = job
     kind, sc, d_b, sonar = draw(seed)
     sonar = replace(sonar, steer=steer)
     r = run_encounter(
@@ -140,6 +144,7 @@ def one(job: tuple[int, float, str]) -> dict[str, Any]:
         AvoidanceParams(safe_distance_m=d_b),
         feed="tracked",
         sonar=sonar,
+        tracker=tracker,
         seed=seed,
         nominal_arrival_s=nominal,
         tick_hz=TICK_HZ,
@@ -160,7 +165,7 @@ def one(job: tuple[int, float, str]) -> dict[str, Any]:
     }
 
 
-def one_recorded(job: tuple[int, float, str]) -> dict[str, Any]:
+def one_recorded(job: Job) -> dict[str, Any]:
     """``one``, with a run that raises kept as a row of its own (its seed and error) so that one bug
     does not throw away the other runs' results; the summary counts it as a failure."""
     seed = job[0]
@@ -180,9 +185,16 @@ def one_recorded(job: tuple[int, float, str]) -> dict[str, Any]:
 
 
 def run_campaign(
-    out: Path, runs: int = 1000, seed0: int = 0, workers: int = 2, steer: str = DEFAULT_STEERING
+    out: Path,
+    runs: int = 1000,
+    seed0: int = 0,
+    workers: int = 2,
+    steer: str = DEFAULT_STEERING,
+    tracker: TrackerParams | None = None,
 ) -> dict[str, Any]:
-    """``steer`` is the sonar sector's steering ([sonar] steer): ``watch``, ``bow`` or ``track``."""
+    """``steer`` is the sonar sector's steering ([sonar] steer): ``watch``, ``bow`` or ``track``;
+    ``tracker`` the tracker's parameters (an autopilot config's [tracker]; the defaults if None)."""
+    tracker = tracker or TrackerParams()
     from tqdm import tqdm
 
     out.mkdir(parents=True, exist_ok=True)
@@ -190,13 +202,15 @@ def run_campaign(
     nominal = nominal_arrival(replace(base, contacts=[]), tick_hz=TICK_HZ)
     rows: list[dict[str, Any]] = []
     with ProcessPoolExecutor(workers) as pool:
-        jobs = [(seed0 + i, nominal, steer) for i in range(runs)]
+        jobs = [(seed0 + i, nominal, steer, tracker) for i in range(runs)]
         for row in tqdm(
             pool.map(one_recorded, jobs, chunksize=4), total=runs, desc="campaign", file=sys.stderr
         ):
             rows.append(row)
     summary = summarise(rows)
     summary["sonar_steer"] = steer
+    if tracker != TrackerParams():
+        summary["tracker"] = asdict(tracker)  # what differs from the defaults, in full
     (out / "campaign.json").write_text(strict_json.dumps({"summary": summary, "runs": rows}, indent=2) + "\n")
     (out / "campaign.md").write_text(table(summary))
     _plot(out, rows)
