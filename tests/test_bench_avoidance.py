@@ -83,3 +83,15 @@ def test_a_run_that_raises_is_kept_as_a_failure_and_the_others_still_count():
     assert (
         "| runs that raised (counted as failures) | 1 |" in text and "| raised: seed 3 | ValueError" in text
     )
+
+
+def test_a_campaign_runs_with_a_configs_tracker_and_says_so(tmp_path):
+    from autopilot.config import AutopilotConfig
+    from ukwial.lab.campaign import run_campaign
+
+    toml = tmp_path / "tracker.toml"
+    toml.write_text("[tracker]\nmanoeuvre_onset_probability = 0.002\n")
+    tracker = AutopilotConfig.load(toml).tracker
+    s = run_campaign(tmp_path / "out", runs=1, seed0=1, workers=1, tracker=tracker)
+    assert s["tracker"]["manoeuvre_onset_probability"] == 0.002 and s["runs"] == 1
+    assert "cpa_sigma_consistency" in s and "CPA sigma" in (tmp_path / "out" / "campaign.md").read_text()
