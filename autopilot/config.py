@@ -9,6 +9,7 @@ from pathlib import Path
 from autopilot.avoidance.params import AvoidanceParams
 from autopilot.control import ControlParams
 from autopilot.guidance import GuidanceParams
+from autopilot.sonar_schedule import SCHEDULES, SweepSchedule, schedule
 from autopilot.sonar_steering import DEFAULT_STEERING, STEERING
 from autopilot.vehicle import CoreParams, FailsafeParams
 from drivers.config import CanSpec, from_mapping, load_toml, parse_host_port
@@ -111,15 +112,26 @@ class SonarSection:
     # that made the vehicle turn stays in view instead of coasting unseen while the return heads
     # back to it); docs/decisions.md has the figures.
     steer: str = DEFAULT_STEERING
+    # "survey": the whole circle after every survey_sectors sectors, so that a contact on a constant
+    # bearing abeam or astern is seen; "sector": sectors only (autopilot.sonar_schedule).
+    schedule: str = "survey"
+    survey_sectors: int = 2
+    survey_keep_bow: bool = True  # every sector keeps the bow in view; False: they turn to threats astern
     # Every sweep's confirmed contacts, with their sigmas, in STATE_DIR/logs/contacts.jsonl (rotated
     # like the .tlog): what the ground station's AIS_VESSEL cannot carry, for post-dive analysis.
     contact_log: bool = True
     contact_log_max_mb: float = 64.0
 
+    @property
+    def sweeps(self) -> SweepSchedule:
+        return schedule(self.schedule, self.survey_sectors, self.survey_keep_bow)
+
     def validate(self) -> None:
         parse_host_port(self.address, "sonar.address")
         if self.steer not in STEERING:
             raise ValueError("sonar.steer must be bow, track or watch")
+        if self.schedule not in SCHEDULES or not 0 <= self.survey_sectors <= 20:
+            raise ValueError(f"sonar.schedule must be one of {', '.join(SCHEDULES)}; survey_sectors 0-20")
         if self.profile not in ("long-range", "ping360"):
             raise ValueError("sonar.profile must be long-range or ping360")
         if (

@@ -11,12 +11,21 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
 from autopilot.config import SonarSection
+from autopilot.sonar_schedule import FULL_CIRCLE_RAD
 from autopilot.vehicle import VehicleCore
 from drivers.ping360 import DetectorParams, Echo, Ping360Client, Pose, cfar, cluster
 from drivers.tlog import JsonLinesWriter
 from estimation.contacts import ContactEstimate, estimate
 from estimation.navigation import OwnShip
-from estimation.sweep import MeasurementNoise, Sector, contacts_at, detection, end_sweep, own_motion
+from estimation.sweep import (
+    MeasurementNoise,
+    Sector,
+    contacts_at,
+    detection,
+    end_sweep,
+    own_motion,
+    unconfirmed,
+)
 from estimation.tracker import Tracker
 
 log = logging.getLogger(__name__)
@@ -33,6 +42,7 @@ class SonarFront:
     detector: DetectorParams = field(default_factory=DetectorParams)
     _echoes: list[Echo] = field(default_factory=list)
     _announced: set[int] = field(default_factory=set)
+    _swept: int = 0  # sweeps completed
 
     def step(self, own: OwnShip, core: VehicleCore, c: SonarSection, reject: Callable[[str], None]) -> None:
         """Poll the sonar; at a sweep's end, track; then give ``core`` the contacts predicted to now."""
@@ -45,15 +55,22 @@ class SonarFront:
     def _poll(self, own: OwnShip, core: VehicleCore, c: SonarSection, reject: Callable[[str], None]) -> None:
         assert self.client is not None
         pose = Pose(own.stamp_s, own.north_m, own.east_m, own.heading_rad, math.radians(c.heading_sigma_deg))
-        # The centre for the next sweep (it takes effect when the sweep under way ends).
+        # The next sweep (it takes effect when the sweep under way ends): the schedule's, the sector
+        # where the steering wants it.
         profile = self.client.profile
         half_sector = math.radians(profile.half_sector_deg)
-        self.client.steer(core.sonar_centre_rad(own, c.steer, half_sector, profile.range_m))
+        sweeps = c.sweeps
+        wanted = core.sonar_centre_rad(
+            own, c.steer, half_sector, profile.range_m, unconfirmed(self.tracker, own), sweeps.keeps_bow
+        )
+        plan = sweeps.next_sweep(self._swept + 1, wanted, half_sector)
+        self.client.steer(plan.centre_rad, plan.full_circle)
         pings, swept = self.client.poll(time.monotonic(), pose)
         for p in pings:
             self._echoes += cfar(p, self.detector)
         if not swept:
             return
+        self._swept += 1
         centre = self.client.swept_centre_rad  # of the sweep just ended, for its coverage
         found = cluster(self._echoes, profile, self.detector)
         self._echoes = []
@@ -71,7 +88,7 @@ class SonarFront:
             )
             for d in found
         ]
-        sector = Sector(centre, half_sector, profile.range_m)
+        sector = Sector(centre, FULL_CIRCLE_RAD if self.client.swept_circle else half_sector, profile.range_m)
         confirmed = end_sweep(self.tracker, own, dets, sector, core.params.avoidance.safe_distance_m)
         self.sweeps.append((own.stamp_s, len(dets), tuple(t.track_id for t in confirmed)))
         log.debug(

@@ -33,14 +33,23 @@ def watch_centre(
     leg_rad: float | None = None,
     leg_margin_rad: float = math.radians(50.0),
     leg_weight: float = 0.5,
+    tentative: Iterable[tuple[float, float]] = (),
+    tentative_weight: float = 0.6,
+    reach_rad: float | None = None,
 ) -> float:
     """The sector's centre off the bow (radians, starboard positive) that keeps the bow inside the
     sector by ``bow_margin_rad`` and covers the most closing contacts within ``range_m`` by
     ``contact_margin_rad`` (the bearing moves during a sweep). Next to a closing contact, which
     counts 1, the leg's course ``leg_rad`` (off the bow; None outside AUTO) counts ``leg_weight``
     when it is ``leg_margin_rad`` inside the sector, and a contact drawing away a quarter. Of the
-    centres that do equally well, the one nearest the bow of those nearest the leg."""
-    reach = half_sector_rad - bow_margin_rad
+    centres that do equally well, the one nearest the bow of those nearest the leg. A tentative
+    track not yet looked at again (``tentative``: its bearing and distance) counts
+    ``tentative_weight``, more than the leg (which the full circle revisits): a contact first seen
+    by the circle gets its next detections from the sectors instead of waiting for the next circle,
+    while false echoes, spread all round, steer little. ``reach_rad``: how far off the bow the centre
+    may go when the schedule revisits the bow itself (its full circles), instead of keeping the bow
+    in every sector."""
+    reach = half_sector_rad - bow_margin_rad if reach_rad is None else reach_rad
     if reach <= 0:
         return 0.0
     n = int(reach / step_rad)
@@ -63,6 +72,11 @@ def watch_centre(
             continue
         bearings.append(b)
         weights.append(1.0 if c.range_rate_mps < 0 else 0.25)
+    for bearing, distance in tentative:
+        b = math.remainder(bearing - heading_rad, 2 * math.pi)
+        if distance <= range_m and math.isfinite(b):
+            bearings.append(b)
+            weights.append(tentative_weight)
     if bearings:
         off = np.abs(np.array(bearings)[None, :] - centres[:, None])
         inside = off <= half_sector_rad - contact_margin_rad
@@ -79,16 +93,29 @@ def sector_centre(
     contacts: Iterable[ContactEstimate],
     half_sector_rad: float,
     range_m: float,
+    tentative: Iterable[tuple[float, float]] = (),
+    keep_bow: bool = True,
 ) -> float:
     """Where the sonar's sector should look, off the bow. "track": along the leg being followed in
     AUTO (``leg_rad`` off the bow: contacts that threaten the track come from there, whichever way
     avoidance has turned the bow), else dead ahead. "watch": the bow in the sector, turned towards
     the confirmed contacts that close, and as far as they leave free towards the leg in AUTO
-    (``watch_centre``). "bow": dead ahead."""
+    (``watch_centre``; with ``keep_bow`` False, for a schedule whose full circles revisit the bow,
+    as far round as the threats are). "bow": dead ahead."""
     if steer == "bow":
         return 0.0
     if steer == "watch":
-        return watch_centre(heading_rad, contacts, half_sector_rad, range_m, leg_rad=leg_rad)
+        # Short of the stern by the driver's margin when the schedule's circles revisit the bow.
+        reach = None if keep_bow else max(0.0, math.pi - half_sector_rad - math.radians(3.0))
+        return watch_centre(
+            heading_rad,
+            contacts,
+            half_sector_rad,
+            range_m,
+            leg_rad=leg_rad,
+            tentative=tentative,
+            reach_rad=reach,
+        )
     if leg_rad is None:
         return 0.0
     # The bow stays inside the sector (5 deg in): turned far off the track by avoidance, the

@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import math
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -161,8 +162,11 @@ class VehicleCore:
         steer: str = "track",
         half_sector_rad: float = math.radians(60.0),
         range_m: float = 120.0,
+        tentative: Sequence[tuple[float, float]] = (),
+        keep_bow: bool = True,
     ) -> float:
-        """Where the sonar's sector should look, off the bow (``autopilot.sonar_steering.sector_centre``)."""
+        """Where the sonar's sector should look, off the bow (``autopilot.sonar_steering.sector_centre``);
+        ``tentative``: the (bearing, distance) of tentative tracks not yet looked at again."""
         index = self.active_index
         along: float | None = None
         if index is not None and self.guidance is not None:
@@ -170,7 +174,9 @@ class VehicleCore:
             goal = self.guidance.points[index]
             course = math.atan2(goal[1] - start[1], goal[0] - start[0])
             along = math.remainder(course - own.heading_rad, 2 * math.pi)
-        return sector_centre(steer, own.heading_rad, along, self.contacts, half_sector_rad, range_m)
+        return sector_centre(
+            steer, own.heading_rad, along, self.contacts, half_sector_rad, range_m, tentative, keep_bow
+        )
 
     # ---- events -------------------------------------------------------------------------------
     def announce(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:

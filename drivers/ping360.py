@@ -115,7 +115,10 @@ class Ping360Client:
     _last_stamp: float = -math.inf
     _centre: int = 0  # gradians off the bow, of the sweep under way
     _next_centre: int = 0
+    _circle: bool = False  # the sweep under way is the whole circle
+    _next_circle: bool = False
     swept_centre_rad: float = 0.0  # the centre of the last completed sweep
+    swept_circle: bool = False  # whether the last completed sweep was the whole circle
 
     def __post_init__(self) -> None:
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -158,26 +161,39 @@ class Ping360Client:
                 self.rejected["send_error"] += 1
         return pings, swept
 
-    def steer(self, offset_rad: float) -> None:
+    def steer(self, offset_rad: float, full_circle: bool = False) -> None:
         """Centre the next sweep ``offset_rad`` off the bow (clockwise), kept short of the stern so
-        the sweep's signed angles do not wrap."""
+        the sweep's signed angles do not wrap; or make it the whole circle, one turn of the head."""
         if not math.isfinite(offset_rad):
             self.rejected["bad_steer"] += 1
             return
-        half = max(abs(a) for a in self._angles)
+        half = max(abs(a) for a in self.profile.angles())
         limit = GRADIANS // 2 - half - self.profile.step_grad
         grad = round(math.remainder(offset_rad, 2 * math.pi) / (2 * math.pi) * GRADIANS)
         self._next_centre = max(-limit, min(limit, grad))
+        self._next_circle = full_circle
 
     def _advance(self) -> bool:
         self._index += self._direction
         if 0 <= self._index < len(self._angles):
             return False
-        self._direction = -self._direction
-        self._index += 2 * self._direction
         self.swept_centre_rad = self._centre * 2 * math.pi / GRADIANS
-        self._centre = self._next_centre
+        self.swept_circle = self._circle
+        self._centre, self._circle = self._next_centre, self._next_circle
+        # The next sweep starts where the head is, going back (a sector) or round on (the circle).
+        self._angles = self._circle_angles() if self._circle else self.profile.angles()
+        if not self._circle:
+            self._direction = -self._direction
+        # Sector after sector: a step in from the end the last one ended at, which it pinged.
+        step_in = 0 if self._circle or self.swept_circle else 1
+        self._index = step_in if self._direction > 0 else len(self._angles) - 1 - step_in
+        if self._circle:
+            self._centre = 0
         return True
+
+    def _circle_angles(self) -> list[int]:
+        """One turn from the stern round, signed off the bow (the request sends them modulo 400)."""
+        return list(range(-GRADIANS // 2, GRADIANS // 2, self.profile.step_grad))
 
     def _answer(self, msg: PingMessage) -> Ping | None:
         if msg.message_id != definitions.PING360_DEVICE_DATA:

@@ -39,7 +39,11 @@ class SectorCoverage:
 
     def covers(self, x: np.ndarray) -> bool:
         r, b, _, _ = self._polar(x)
-        return r <= self.range_m and abs(b) <= self.half_sector_rad - self.margin_rad
+        return r <= self.range_m and (self.full_circle or abs(b) <= self.half_sector_rad - self.margin_rad)
+
+    @property
+    def full_circle(self) -> bool:
+        return self.half_sector_rad >= math.pi
 
     def probability(self, x: np.ndarray, cov: np.ndarray) -> float:
         return float(self.probabilities(np.asarray(x)[None, :2], np.asarray(cov)[None, :2, :2])[0])
@@ -59,4 +63,6 @@ class SectorCoverage:
         p_bearing = np.where(
             sb > 1.0, min(1.0, half / math.pi), ndtr((half - b) / sb) - ndtr((-half - b) / sb)
         )
+        if self.full_circle:
+            p_bearing = np.ones_like(p_bearing)
         return np.clip(p_bearing * ndtr((self.range_m - r) / sr), 0.0, 1.0)

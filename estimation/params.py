@@ -47,6 +47,10 @@ class TrackerParams:
     confirm_n: int = 5
     delete_misses: int = 6  # P(6 misses in a row) at P_d = 0.8 is 6e-5; 4 lost tracks in the benchmark
     tentative_misses: int = 2
+    # A tentative track outside the sweeps coasts (it counts no misses) this long after its last
+    # detection: two of the survey schedule's revisits of any bearing (64.8 s, autopilot.sonar_schedule),
+    # so that a contact seen once by the full circle outlives one missed look.
+    tentative_coast_s: float = 140.0
     max_position_sigma_m: float = 30.0
     # A confirmed contact outside the sonar's sector (abeam after a turn) is still there: it coasts
     # this far before it is forgotten, so avoidance keeps it, with its uncertainty, meanwhile.

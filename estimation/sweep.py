@@ -7,6 +7,7 @@ sweeps, the confirmed tracks are predicted to each control cycle for avoidance.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -100,6 +101,16 @@ def end_sweep(
 ) -> list[Track]:
     """The tracker's step for a sweep ending at ``own``'s time: its confirmed tracks."""
     return tracker.step(own.stamp_s, detections, sector.coverage(own), own_motion(own), safe_distance_m)
+
+
+def unconfirmed(tracker: Tracker, own: OwnShip) -> list[tuple[float, float]]:
+    """The (bearing, distance) of each tentative track no sweep has missed since its last detection."""
+    out = []
+    for t in tracker.tracks:
+        if not t.confirmed and t.misses == 0:
+            dn, de = float(t.x[0]) - own.north_m, float(t.x[1]) - own.east_m
+            out.append((math.atan2(de, dn), math.hypot(dn, de)))
+    return out
 
 
 def contacts_at(tracker: Tracker, own: OwnShip) -> list[ContactEstimate]:

@@ -19,7 +19,8 @@ class Track:
     misses: int = 0
     last_nis: float | None = None
     score: float = 0.0  # log-likelihood ratio, contact against false echoes (0 at birth)
-    coasting: bool = False  # confirmed, and outside what the last sweep could see
+    coasting: bool = False  # outside what the last sweep could see
+    last_hit_s: float | None = None  # the last detection's time (None: the birth's, stamp_s)
 
     @property
     def x(self) -> np.ndarray:

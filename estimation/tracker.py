@@ -65,7 +65,11 @@ class Tracker:
     def initiate(self, det: Detection) -> Track:
         x0, P0 = initial_state(det, self.params.initial_speed_sigma_mps)
         track = Track(
-            self.next_id, FILTERS[self.params.filter](x0, P0, self.params), det.stamp_s, hits=[True]
+            self.next_id,
+            FILTERS[self.params.filter](x0, P0, self.params),
+            det.stamp_s,
+            hits=[True],
+            last_hit_s=det.stamp_s,
         )
         self.next_id += 1
         return track
@@ -81,9 +85,9 @@ class Tracker:
         """One scan (a sonar sweep) ending at ``t_s``. Detections keep their own ping times: the
         association predicts each track to each detection's time, each update happens at its
         detection's time, and then every track is predicted to ``t_s``. ``coverage`` says whether the
-        sweep could have seen a track: a confirmed one outside the sonar's sector or range (a contact
-        abeam after a turn) coasts without counting misses, until its covariance grows too large;
-        tentative tracks count every miss, so clutter still dies in two sweeps. With ``own`` (the own
+        sweep could have seen a track: one outside the sonar's sector or range (a contact abeam after a
+        turn, or seen only by the last full circle) coasts without counting misses, a confirmed one
+        until its covariance grows too large, a tentative one for ``tentative_coast_s``. With ``own`` (the own
         ship's n, e, vn, ve at ``t_s``) and ``threat_distance_m`` (the safe distance), a tentative
         track whose predicted CPA comes inside that distance confirms on weaker evidence
         (:func:`estimation.confirm.threatens`)."""
@@ -103,7 +107,8 @@ class Tracker:
                 self.update(t, d)
                 t.hits.append(True)
                 t.misses = 0
-            t.coasting = i not in pairs and coverage is not None and t.confirmed and not coverage.covers(t.x)
+                t.last_hit_s = d.stamp_s
+            t.coasting = i not in pairs and coverage is not None and not coverage.covers(t.x)
             if i not in pairs:
                 t.last_nis = None
                 if not t.coasting:

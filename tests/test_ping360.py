@@ -189,3 +189,18 @@ def test_steering_moves_the_next_sweep_and_stops_short_of_the_stern(rig):
     assert max(third) <= 200 - client.profile.step_grad and max(third) > max(angles) + 120
     client.steer(math.nan)
     assert client.rejected["bad_steer"] == 1
+
+
+def test_a_full_circle_sweep_pings_every_bearing_once_then_sectors_resume(rig):
+    sonar, client = rig
+    sweep(sonar, client)
+    client.steer(0.0, full_circle=True)
+    sweep(sonar, client)  # the sweep under way when it was asked for
+    circle = sweep(sonar, client)
+    step = client.profile.step_grad
+    assert client.swept_circle and len(circle) == len(set(circle)) == 400 // step + (400 % step > 0)
+    assert {a % 400 for a in circle} == {a % 400 for a in range(-200, 200, step)}
+    client.steer(0.0)
+    sweep(sonar, client)  # the circle under way when the sector was asked for
+    sector = sweep(sonar, client)
+    assert not client.swept_circle and set(sector) <= set(client.profile.angles())

@@ -62,12 +62,12 @@ def test_the_tracker_gets_the_own_ship_and_the_live_safe_distance_each_sweep():
     loop.app.tracker.step = recording
     try:
         loop.start_auto()
-        loop.run_until(30.0)
+        loop.run_until(45.0)  # two sectors and a full circle
         before = len(calls)
         core = loop.app.core
         wider = replace(core.params.avoidance, safe_distance_m=40.0)
         core.apply_params(replace(core.params, avoidance=wider))
-        loop.run_until(50.0)
+        loop.run_until(75.0)
     finally:
         loop.close()
     assert before >= 3 and len(calls) - before >= 2
