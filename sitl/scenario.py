@@ -107,6 +107,8 @@ class SensorsSpec:
 class Scenario:
     name: str = "unnamed"
     description: str = ""
+    # The safe distance D_b this encounter is judged by (``ukwial encounter``); 0: not given.
+    safe_distance_m: float = 0.0
     vehicle: VehicleStart = field(default_factory=VehicleStart)
     track: TrackSpec = field(default_factory=TrackSpec)
     sim: SimSpec = field(default_factory=SimSpec)
@@ -117,6 +119,8 @@ class Scenario:
         for n, e in self.track.points:
             if not (math.isfinite(n) and math.isfinite(e)):
                 raise ValueError("track points must be finite")
+        if not (math.isfinite(self.safe_distance_m) and self.safe_distance_m >= 0):
+            raise ValueError("safe_distance_m must be a finite distance (0: not given)")
         ids = [c.id for c in self.contacts]
         if len(ids) != len(set(ids)):
             raise ValueError("contact ids must be unique")

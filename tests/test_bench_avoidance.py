@@ -8,8 +8,9 @@ import pytest
 
 from estimation.params import TrackerParams
 from sitl.contacts import ContactSpec
-from ukwial.lab.campaign import KINDS, draw, one, one_recorded, summarise, table
+from ukwial.lab.campaign import Job, one, one_recorded, summarise, table
 from ukwial.lab.optimal import solve
+from ukwial.lab.space_sector import KINDS, draw
 
 
 def _guess(bulge_east: float, length: float = 400.0):
@@ -51,8 +52,10 @@ def test_campaign_draws_every_kind_with_visible_threatening_contacts():
 
 
 def test_campaign_run_and_table():
-    row = one((1, 351.0, "bow", TrackerParams()))  # a crossing from starboard, tracker in the loop
-    assert row["kind"] == "crossing_starboard" and row["arrived"]
+    # A crossing from starboard of the earlier campaigns' draw, tracker in the loop.
+    row = one(Job(1, {1.0: 351.0}, "bow", TrackerParams(), space="sector"))
+    assert row["kind"] == "crossing_starboard" and row["arrived"] and row["schedule"] == "sector"
+    assert row["oracle"]["feasible"] in (True, False) and row["verdict"] in ("kept", "feasible and missed")
     s = summarise([row, {**row, "seed": 2, "cpa_over_d_b": 0.5, "collision": True}])
     assert s["runs"] == 2 and s["collisions"] == 1 and s["fraction_cpa_below_d_b"] == 0.5
     assert "| collisions (CPA below the sum of radii) | 1 (target 0) |" in table(s)
@@ -60,11 +63,11 @@ def test_campaign_run_and_table():
 
 def test_a_run_that_raises_is_kept_as_a_failure_and_the_others_still_count():
     # An unknown sector steering raises in the run.
-    bad = one_recorded((3, 351.0, "sideways", TrackerParams()))
+    bad = one_recorded(Job(3, {1.0: 351.0}, "sideways", TrackerParams(), space="sector"))
     assert bad["seed"] == 3 and bad["kind"] == draw(3)[0]
     assert bad["error"].startswith("ValueError") and "sideways" in bad["error"]
     # A seed the draw itself rejects is kept too, of an unknown kind (it aborted the campaign before).
-    undrawn = one_recorded((-1, 351.0, "watch", TrackerParams()))
+    undrawn = one_recorded(Job(-1, {1.0: 351.0}, "watch", TrackerParams(), space="sector"))
     assert undrawn["kind"] == "unknown" and undrawn["error"].startswith("ValueError")
     good = {
         "seed": 1,

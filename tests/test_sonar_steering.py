@@ -9,6 +9,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.commands import arm_then_auto
 from autopilot.config import SonarSection
+from autopilot.sonar_schedule import SweepPlan
 from autopilot.sonar_steering import watch_centre
 from autopilot.vehicle import CoreParams, VehicleCore
 from estimation.contacts import ContactEstimate
@@ -45,13 +46,16 @@ def test_synthetic_sonar_centre_is_clamped_and_covers_what_it_sweeps():
     assert not sonar.sector(0.0).coverage(me).covers(abeam)
     assert sonar.sector(math.radians(60.0)).coverage(me).covers(abeam)
     rng = np.random.default_rng(1)
+    half = sonar.half_sector_rad
     found = []
     for k in range(81):  # one 8.1 s sweep in 0.1 s slices
-        found += _scan_slice({1: abeam}, me, k * 0.1, 0.1, sonar, rng, math.radians(60.0))
+        found += _scan_slice(
+            {1: abeam}, me, k * 0.1, 0.1, sonar, rng, SweepPlan(math.radians(60.0), half), 0.0, 8.1
+        )
     assert len(found) == 1 and found[0].bearing_rad == pytest.approx(math.pi / 2, abs=0.1)
     found = []
     for k in range(81):
-        found += _scan_slice({1: abeam}, me, k * 0.1, 0.1, sonar, rng, 0.0)
+        found += _scan_slice({1: abeam}, me, k * 0.1, 0.1, sonar, rng, SweepPlan(0.0, half), 0.0, 8.1)
     assert found == []
 
 

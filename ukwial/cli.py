@@ -8,6 +8,7 @@ import signal
 import sys
 from pathlib import Path
 
+from autopilot.sonar_schedule import SCHEDULES
 from autopilot.sonar_steering import DEFAULT_STEERING, STEERING
 from drivers.config import CanSpec, parse_host_port
 from drivers.errors import UkwialError
@@ -113,6 +114,30 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
         workers=args.workers,
         steer=args.steer,
         tracker=tracker,
+        space=args.space,
+        schedule=args.schedule,
+    )
+    return 0 if summary["collisions"] == 0 and not summary["errors"] else 1
+
+
+def _cmd_encounter(args: argparse.Namespace) -> int:
+    from ukwial.lab.encounter import SyntheticSonar
+    from ukwial.lab.encounter_cmd import run_scenario
+
+    tracker = None
+    if args.config:
+        from autopilot.config import AutopilotConfig
+
+        tracker = AutopilotConfig.load(args.config).tracker
+    summary = run_scenario(
+        Path(args.scenario),
+        Path(args.out),
+        seeds=args.seeds,
+        seed0=args.seed,
+        feed=args.feed,
+        d_b=args.db,
+        sonar=SyntheticSonar(schedule=args.schedule, p_detect=args.p_detect, clutter_per_scan=args.clutter),
+        tracker=tracker,
     )
     return 0 if summary["collisions"] == 0 and not summary["errors"] else 1
 
@@ -137,6 +162,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         from ukwial.lab.bench_avoidance import run_avoidance_bench
 
         run_avoidance_bench(Path(args.out), seeds=args.seeds, workers=args.workers)
+        return 0
+    if args.what == "schedule":
+        from ukwial.lab.revisit import bench_schedule
+
+        bench_schedule(Path(args.out))
         return 0
     if args.what == "cycle":
         from ukwial.lab.bench_cycle import run_cycle_bench
@@ -201,11 +231,33 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument(
         "--config", help="autopilot TOML whose [tracker] the runs use (default: built-in defaults)"
     )
+    c.add_argument(
+        "--space",
+        choices=("whole", "sector"),
+        default="whole",
+        help="the encounters drawn (sector: the earlier campaigns')",
+    )
+    c.add_argument("--schedule", choices=SCHEDULES, help="the sonar's schedule (default: the space's)")
     c.add_argument("--out", required=True)
     c.set_defaults(func=_cmd_campaign)
 
+    e = sub.add_parser("encounter", help="one scenario TOML through the fast runner, judged by the oracle")
+    e.add_argument("--scenario", required=True, help="scenario TOML; [vehicle] speed_mps is the cruise")
+    e.add_argument("--seeds", type=int, default=1, help="runs, one per seed of the sonar's noise")
+    e.add_argument("--seed", type=int, default=0, help="first seed")
+    e.add_argument("--feed", choices=("truth", "tracked"), default="tracked")
+    e.add_argument("--db", type=float, help="the safe distance D_b (default: the scenario's safe_distance_m)")
+    e.add_argument("--schedule", choices=SCHEDULES, default="survey", help="the sonar's schedule")
+    e.add_argument("--p-detect", type=float, default=0.9, help="the sonar's detection probability")
+    e.add_argument("--clutter", type=float, default=1.0, help="false echoes per sector sweep")
+    e.add_argument("--config", help="autopilot TOML whose [tracker] the runs use")
+    e.add_argument("--out", required=True)
+    e.set_defaults(func=_cmd_encounter)
+
     b = sub.add_parser("bench", help="benchmarks")
-    b.add_argument("what", choices=["loop", "mavlink", "tracking", "covariance", "avoidance", "cycle"])
+    b.add_argument(
+        "what", choices=["loop", "mavlink", "tracking", "covariance", "avoidance", "cycle", "schedule"]
+    )
     b.add_argument("--seeds", type=int, default=20, help="avoidance: tracker-in-the-loop runs per encounter")
     b.add_argument("--workers", type=int, default=2, help="avoidance: worker processes")
     b.add_argument("--updates", type=int, default=1_000_000, help="covariance: random filter updates")

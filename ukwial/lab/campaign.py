@@ -1,11 +1,11 @@
 """``ukwial campaign``: a Monte Carlo safety campaign of randomised encounters, tracker in the loop.
 
-Each run draws an encounter type (head-on, crossing from starboard or port, overtaking, parallel
-closing, 2-5 simultaneous contacts, a manoeuvring contact), its geometry, D_b and the sonar's
-detection probability and clutter from its own seed, then runs the autopilot's avoidance with the
-tracker in the loop (``ukwial.lab.encounter``, synthetic sector-scan detections). Contacts on collision
-courses are placed where the sonar's +-60 deg sector can see them: a contact that stays abaft the
-sector's edge is never detected by this sonar, which no avoidance method can fix.
+Each run draws an encounter of a class (``ukwial.lab.space``: the whole space by default, or the
+earlier campaigns' ``sector`` draw), its geometry, own speed, D_b and the sonar's detection
+probability and clutter from its own seed, then runs the autopilot's avoidance with the tracker in
+the loop (``ukwial.lab.encounter``, synthetic detections on the sonar's schedule). Each run is judged
+against the oracle (``ukwial.lab.oracle``): a shortfall below D_b is "feasible and missed" when some
+manoeuvre from the sensor's earliest confirmation kept D_b, else "beyond the sensor".
 
 Writes ``DIR/campaign.json`` (every run and the summary), ``DIR/campaign.md`` (the results table)
 and ``DIR/campaign.png`` (histograms of CPA / D_b and of the time loss).
@@ -18,7 +18,7 @@ import sys
 import traceback
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -28,131 +28,73 @@ from autopilot.avoidance.params import AvoidanceParams
 from autopilot.sonar_steering import DEFAULT_STEERING
 from drivers import strict_json
 from estimation.params import TrackerParams
-from sitl.contacts import ContactSpec, Manoeuvre
-from sitl.scenario import Scenario, SimSpec, TrackSpec, VehicleStart
+from ukwial.lab.campaign_oracle import oracle_table, summarise_oracle
 from ukwial.lab.consistency import summarise_checks
-from ukwial.lab.encounter import SyntheticSonar, nominal_arrival, run_encounter
+from ukwial.lab.encounter import nominal_arrival, run_encounter
+from ukwial.lab.oracle import first_leg_frame, judge
+from ukwial.lab.space import CLASS_NAMES, CLASSES, OWN_SPEEDS, TRACK_M, Draw, draw_class
+from ukwial.lab.space import table as space_table
+from ukwial.lab.space_sector import KINDS
+from ukwial.lab.space_sector import draw as draw_sector
 
-KINDS = (
-    "head_on",
-    "crossing_starboard",
-    "crossing_port",
-    "overtaking",
-    "parallel",
-    "multiple",
-    "manoeuvring",
-)
-TRACK_M = 350.0
-CRUISE = 1.0
-# With a 120 m sonar, 8.1 s sweeps and 4-of-5 confirmation a contact is confirmed about 40 s after it
-# comes into range; closing faster than this it would be confirmed inside about 50 m, too late for
-# the larger safe distances whatever the manoeuvre.
-MAX_CLOSING_MPS = 1.8
 TICK_HZ = 10.0  # control and physics step of the campaign's runs (the benchmark runs at 25 Hz)
+SPACES = ("whole", "sector")
 
 
-def _collision_contact(
-    rng: np.random.Generator, cid: int, d_b: float, side: float | None = None, t_c: float | None = None
-) -> ContactSpec:
-    """A contact on a (near) collision course: it reaches the own track point at t_c, missing by less
-    than D_b / 2, from a bearing the sonar's sector covers."""
-    for _ in range(200):
-        t_c = t_c if t_c is not None else float(rng.uniform(110.0, 200.0))
-        s = side if side is not None else float(rng.choice([-1.0, 1.0]))
-        speed = float(rng.uniform(0.4, 1.5))
-        course = math.radians(180.0 + s * rng.uniform(20.0, 160.0))  # heading across, from side s
-        miss_n, miss_e = rng.uniform(-0.5, 0.5, 2) * d_b
-        pn, pe = CRUISE * t_c + miss_n, miss_e
-        n0, e0 = pn - speed * math.cos(course) * t_c, pe - speed * math.sin(course) * t_c
-        bearing = math.degrees(math.atan2(e0, n0))
-        closing = math.hypot(speed * math.cos(course) - CRUISE, speed * math.sin(course))
-        if abs(bearing) < 50.0 and math.hypot(n0, e0) > 110.0 and closing <= MAX_CLOSING_MPS:
-            return ContactSpec(cid, n0, e0, math.degrees(course) % 360, speed, float(rng.uniform(0.5, 2.0)))
-    raise RuntimeError("no visible collision geometry drawn")
+@dataclass(frozen=True)
+class Job:
+    seed: int
+    nominal_s: dict[float, float]  # arrival on the undisturbed track, by own speed
+    steer: str = DEFAULT_STEERING
+    tracker: TrackerParams = field(default_factory=TrackerParams)
+    space: str = "whole"
+    schedule: str | None = None  # the sonar's; None: the space's ("survey" whole, "sector" sector)
 
 
-def draw(seed: int) -> tuple[str, Scenario, float, SyntheticSonar]:
-    rng = np.random.default_rng(seed)
-    kind = KINDS[seed % len(KINDS)]
-    d_b = float(rng.uniform(15.0, 35.0))
-    contacts: list[ContactSpec] = []
-    if kind == "head_on":
-        speed = float(rng.uniform(0.2, 0.7))
-        course = 180.0 + float(rng.uniform(-5, 5))
-        t_c = float(rng.uniform(110.0, 160.0))
-        n0 = CRUISE * t_c - speed * math.cos(math.radians(course)) * t_c
-        e0 = float(rng.uniform(-0.5, 0.5)) * d_b - speed * math.sin(math.radians(course)) * t_c
-        contacts.append(ContactSpec(1, n0, e0, course % 360, speed, float(rng.uniform(0.5, 2.0))))
-    elif kind in ("crossing_starboard", "crossing_port"):
-        contacts.append(_collision_contact(rng, 1, d_b, 1.0 if kind == "crossing_starboard" else -1.0))
-    elif kind == "overtaking":
-        # Ahead inside the sonar's range from the start: far enough ahead that the sonar has the
-        # sweeps it needs to confirm it (a contact appearing 60 m ahead with D_b = 35 m gives the
-        # tracker three sweeps, which no confirmation logic can promise at P_d = 0.8).
-        contacts.append(
-            ContactSpec(
-                1,
-                float(rng.uniform(90.0, 115.0)),
-                float(rng.uniform(-0.4, 0.4)) * d_b,
-                float(rng.uniform(-10.0, 10.0)) % 360,
-                float(rng.uniform(0.1, 0.5)),
-                float(rng.uniform(0.5, 2.0)),
-            )
-        )
-    elif kind == "parallel":
-        # Converging from ahead at a shallow angle, slower than us: a slow, constant-bearing closing.
-        side = float(rng.choice([-1.0, 1.0]))
-        t_c = float(rng.uniform(180.0, 260.0))
-        speed = float(rng.uniform(0.3, 0.7))
-        course = math.radians(-side * rng.uniform(15.0, 40.0))
-        pn, pe = CRUISE * t_c, float(rng.uniform(-0.4, 0.4)) * d_b
-        n0, e0 = pn - speed * math.cos(course) * t_c, pe - speed * math.sin(course) * t_c
-        contacts.append(
-            ContactSpec(1, n0, e0, math.degrees(course) % 360, speed, float(rng.uniform(0.5, 2.0)))
-        )
-    elif kind == "multiple":
-        count = int(rng.integers(2, 6))
-        for i in range(count):
-            contacts.append(_collision_contact(rng, i + 1, d_b, t_c=float(rng.uniform(100.0, 230.0))))
+def draw_job(job: Job) -> Draw:
+    """The run's encounter: of class ``seed`` mod the classes, in the job's space."""
+    if job.space == "sector":
+        kind, sc, d_b, sonar = draw_sector(job.seed)
+        d = Draw(kind, sc, d_b, sc.vehicle.speed_mps, sonar)
+    elif job.space == "whole":
+        d = draw_class(job.seed, CLASSES[job.seed % len(CLASSES)])
     else:
-        c = _collision_contact(rng, 1, d_b)
-        turn = float(rng.choice([-1.0, 1.0]) * rng.uniform(20.0, 45.0))
-        m = Manoeuvre(float(rng.uniform(30.0, 100.0)), course_deg=(c.course_deg + turn) % 360)
-        contacts.append(replace(c, manoeuvres=[m]))
-    sonar = SyntheticSonar(
-        p_detect=float(rng.uniform(0.8, 0.95)), clutter_per_scan=float(rng.uniform(0.0, 2.0))
-    )
-    sc = Scenario(
-        name=f"{kind}-{seed}",
-        vehicle=VehicleStart(speed_mps=CRUISE),
-        track=TrackSpec([(TRACK_M, 0.0)]),
-        sim=SimSpec(duration_s=900.0, seed=seed),
-        contacts=contacts,
-    )
-    return kind, sc, d_b, sonar
-
-
-Job = tuple[int, float, str, TrackerParams]
+        raise ValueError(f"campaign space must be one of {', '.join(SPACES)}, not {job.space!r}")
+    sonar = replace(d.sonar, steer=job.steer)
+    if job.schedule is not None:
+        sonar = replace(sonar, schedule=job.schedule)
+    return replace(d, sonar=sonar)
 
 
 def one(job: Job) -> dict[str, Any]:
-    seed, nominal, steer, tracker = job
-    kind, sc, d_b, sonar = draw(seed)
-    sonar = replace(sonar, steer=steer)
+    d = draw_job(job)
+    return run_row(d, job.seed, job.tracker, job.nominal_s[d.own_mps])
+
+
+def run_row(
+    d: Draw, seed: int, tracker: TrackerParams, nominal_s: float, feed: str = "tracked"
+) -> dict[str, Any]:
+    """One run of ``d`` and its campaign row, judged by the oracle on the scenario's first leg."""
+    sc, d_b, sonar = d.scenario, d.d_b_m, d.sonar
     r = run_encounter(
         sc,
         AvoidanceParams(safe_distance_m=d_b),
-        feed="tracked",
+        feed=feed,
         sonar=sonar,
         tracker=tracker,
         seed=seed,
-        nominal_arrival_s=nominal,
+        nominal_arrival_s=nominal_s,
         tick_hz=TICK_HZ,
+        cruise_mps=d.own_mps,
     )
+    contacts, leg_m = first_leg_frame(sc)
+    o = judge(contacts, d.own_mps, d_b, sonar, tracker.threat_min_hits, leg_m)
     return {
         "seed": seed,
-        "kind": kind,
+        "feed": feed,
+        "kind": d.kind,
         "contacts": len(sc.contacts),
+        "own_mps": d.own_mps,
         "d_b_m": round(d_b, 2),
         "cpa_m": round(r.cpa_m, 3),
         "cpa_over_d_b": round(r.cpa_m / d_b, 4),
@@ -161,19 +103,40 @@ def one(job: Job) -> dict[str, Any]:
         "arrived": r.arrival_s is not None,
         "p_detect": round(sonar.p_detect, 3),
         "clutter_per_scan": round(sonar.clutter_per_scan, 3),
+        "schedule": sonar.schedule,
         "cpa_checks": r.cpa_checks,
+        "start_bearing_deg": {
+            str(c.id): round(math.degrees(math.atan2(c.east_m, c.north_m)) % 360, 1) for c in contacts
+        },
+        "confirmed_s": {str(k): round(v, 2) for k, v in r.confirmed_s.items()},
+        "oracle": o.row(),
+        **verdict(r.cpa_m, d_b, o.largest_cpa_m, o.feasible),
+    }
+
+
+def verdict(cpa_m: float, d_b: float, largest_m: float, feasible: bool) -> dict[str, Any]:
+    """A run against the oracle: D_b kept; or short of it, "feasible and missed" when some manoeuvre
+    of the oracle's kept it, "beyond the sensor" when none did, with the margin of each."""
+    if cpa_m >= d_b:
+        return {"verdict": "kept", "margin_m": round(cpa_m - d_b, 2)}
+    if feasible:
+        return {"verdict": "feasible and missed", "margin_m": round(cpa_m - d_b, 2)}
+    return {
+        "verdict": "beyond the sensor",
+        "margin_m": round(cpa_m - d_b, 2),
+        "of_largest_cpa": round(cpa_m / largest_m, 3) if largest_m > 0 else None,
     }
 
 
 def one_recorded(job: Job) -> dict[str, Any]:
     """``one``, with a run that raises kept as a row of its own (its seed and error) so that one bug
     does not throw away the other runs' results; the summary counts it as a failure."""
-    seed = job[0]
+    seed = job.seed
     try:
         return one(job)
     except Exception as e:  # any failure of one run is a result of the campaign, kept as a row
         try:
-            kind = draw(seed)[0]
+            kind = draw_job(replace(job, steer=DEFAULT_STEERING, schedule=None)).kind
         except Exception:  # the draw itself is what raised: the error below says so
             kind = "unknown"
         return {
@@ -191,23 +154,27 @@ def run_campaign(
     workers: int = 2,
     steer: str = DEFAULT_STEERING,
     tracker: TrackerParams | None = None,
+    space: str = "whole",
+    schedule: str | None = None,
 ) -> dict[str, Any]:
     """``steer`` is the sonar sector's steering ([sonar] steer): ``watch``, ``bow`` or ``track``;
-    ``tracker`` the tracker's parameters (an autopilot config's [tracker]; the defaults if None)."""
+    ``tracker`` the tracker's parameters (an autopilot config's [tracker]; the defaults if None);
+    ``space`` the encounters drawn (``whole``, or the earlier campaigns' ``sector``); ``schedule``
+    the sonar's ([sonar] schedule; None: the space's)."""
     tracker = tracker or TrackerParams()
     from tqdm import tqdm
 
     out.mkdir(parents=True, exist_ok=True)
-    base = draw(seed0)[1]
-    nominal = nominal_arrival(replace(base, contacts=[]), tick_hz=TICK_HZ)
+    nominal = nominal_arrivals(space, seed0)
     rows: list[dict[str, Any]] = []
     with ProcessPoolExecutor(workers) as pool:
-        jobs = [(seed0 + i, nominal, steer, tracker) for i in range(runs)]
+        jobs = [Job(seed0 + i, nominal, steer, tracker, space, schedule) for i in range(runs)]
         for row in tqdm(
             pool.map(one_recorded, jobs, chunksize=4), total=runs, desc="campaign", file=sys.stderr
         ):
             rows.append(row)
     summary = summarise(rows)
+    summary["space"] = space
     summary["sonar_steer"] = steer
     if tracker != TrackerParams():
         summary["tracker"] = asdict(tracker)  # what differs from the defaults, in full
@@ -216,6 +183,18 @@ def run_campaign(
     _plot(out, rows)
     print(table(summary))
     return summary
+
+
+def nominal_arrivals(space: str, seed0: int) -> dict[float, float]:
+    """The undisturbed run's arrival for every own speed the space draws."""
+    base = draw_job(Job(seed0, {}, space=space)).scenario
+    speeds = OWN_SPEEDS if space == "whole" else (base.vehicle.speed_mps,)
+    out = {}
+    for v in speeds:
+        sc = replace(base, contacts=[], vehicle=replace(base.vehicle, speed_mps=v))
+        sc = replace(sc, sim=replace(sc.sim, duration_s=round(2.0 * TRACK_M / v + 400.0)))
+        out[v] = nominal_arrival(sc, tick_hz=TICK_HZ, cruise_mps=v)
+    return out
 
 
 def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
@@ -228,7 +207,7 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
     ratio = np.array([r["cpa_over_d_b"] for r in done])
     losses = np.array([r["time_loss_s"] for r in done if r["time_loss_s"] is not None])
     per_kind: dict[str, Any] = {}
-    for kind in KINDS:
+    for kind in (*KINDS, *CLASS_NAMES):
         sub = [r for r in done if r["kind"] == kind]
         errs = sum(r["kind"] == kind for r in failed)
         if sub or errs:
@@ -265,6 +244,7 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
         "cpa_sigma_consistency": summarise_checks([c["z"] for r in done for c in r.get("cpa_checks", [])]),
         "kinds": dict(Counter(r["kind"] for r in rows)),
         "per_kind": per_kind,
+        "oracle": summarise_oracle(done),
     }
 
 
@@ -295,7 +275,10 @@ def table(s: dict[str, Any]) -> str:
             f"| {kind} | {k['runs']} | {k['below_d_b']} | {k['below_0_9_d_b']} | {k['collisions']} | "
             f"{k['min_cpa_over_d_b']} | {k['time_loss_s_median']} s |"
         )
-    return "\n".join(lines) + "\n"
+    text = "\n".join(lines) + "\n" + oracle_table(s["oracle"])
+    if s.get("space") == "whole":
+        text += "\n## The classes drawn\n\n" + space_table()
+    return text
 
 
 def cpa_sigma_row(c: dict[str, Any]) -> str:

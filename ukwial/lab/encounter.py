@@ -19,13 +19,22 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from autopilot.avoidance.params import AvoidanceParams
 from autopilot.avoidance.types import Phase, Prediction
 from autopilot.commands import arm_then_auto
+from autopilot.sonar_schedule import SCHEDULES, SonarTiming, SweepPlan, SweepSchedule, schedule
 from autopilot.sonar_steering import DEFAULT_STEERING, STEERING
 from autopilot.vehicle import CoreParams, VehicleCore
 from estimation.contacts import KINEMATICS, ContactEstimate, relative_kinematics
 from estimation.models import Detection
 from estimation.navigation import OwnShip
 from estimation.params import TrackerParams
-from estimation.sweep import MeasurementNoise, Sector, contacts_at, detection, end_sweep, own_motion
+from estimation.sweep import (
+    MeasurementNoise,
+    Sector,
+    contacts_at,
+    detection,
+    end_sweep,
+    own_motion,
+    unconfirmed,
+)
 from estimation.tracker import Tracker
 from sitl.contacts import contact_state
 from sitl.model import VehicleModel
@@ -34,6 +43,7 @@ from sitl.simulator import Simulator
 from ukwial.lab.consistency import cpa_checks
 
 OWN_RADIUS_M = 0.8  # half the UKWIAL's 1.4 x 0.8 m envelope diagonal, rounded
+CONFIRM_MATCH_M = 15.0  # a confirmed track this near a true contact is taken for it
 
 
 @dataclass(frozen=True)
@@ -49,11 +59,35 @@ class SyntheticSonar:
     p_detect: float = 0.9
     clutter_per_scan: float = 1.0
     steer: str = DEFAULT_STEERING  # bow, watch or track: as the autopilot steers the Ping360's sector
+    schedule: str = "sector"  # or "survey": the whole circle after every survey_sectors sectors
+    survey_sectors: int = 2
+    survey_keep_bow: bool = True  # every sector keeps the bow in view, as without the circles
 
     def __post_init__(self) -> None:
         # As [sonar] steer is checked: an unknown word would otherwise steer like one of the others.
         if self.steer not in STEERING:
             raise ValueError(f"sonar steer must be one of {', '.join(STEERING)}, not {self.steer!r}")
+        if self.schedule not in SCHEDULES:
+            raise ValueError(f"sonar schedule must be one of {', '.join(SCHEDULES)}, not {self.schedule!r}")
+
+    @property
+    def sweeps(self) -> SweepSchedule:
+        return schedule(self.schedule, self.survey_sectors, self.survey_keep_bow)
+
+    @property
+    def timing(self) -> SonarTiming:
+        """The head's timing, with the ping period that makes a sector last ``period_s``."""
+        step = 2 * math.pi * 3 / 400
+        pings = round(2 * self.half_sector_rad / step) + 1
+        overhead = self.period_s / pings - 2 * self.max_range_m / 1500.0
+        return SonarTiming(self.max_range_m, step, overhead_s=overhead)
+
+    def sweep_s(self, plan: SweepPlan) -> float:
+        """How long a sweep takes: a sector ``period_s``, the circle in proportion to its pings."""
+        if not plan.full_circle:
+            return self.period_s
+        t = self.timing
+        return self.period_s * t.pings(plan.half_rad) / t.pings(self.half_sector_rad)
 
     @property
     def noise(self) -> MeasurementNoise:
@@ -62,6 +96,10 @@ class SyntheticSonar:
     def sector(self, centre_rad: float = 0.0) -> Sector:
         """Where a sweep centred ``centre_rad`` off the bow looks."""
         return Sector(centre_rad, self.half_sector_rad, self.max_range_m)
+
+    def looked(self, plan: SweepPlan) -> Sector:
+        """Where a planned sweep looks."""
+        return Sector(plan.centre_rad, plan.half_rad, self.max_range_m)
 
     def centre_rad(self, wanted_rad: float) -> float:
         """The sector's centre off the bow, kept short of the stern as the driver keeps it."""
@@ -90,6 +128,8 @@ class EncounterResult:
     series: dict[str, list[float]] = field(default_factory=dict, repr=False)
     # Tracked feed: the predicted miss distance against the truth's as each manoeuvre starts.
     cpa_checks: list[dict[str, Any]] = field(default_factory=list, repr=False)
+    # Tracked feed: per true contact, when a confirmed track first lay within CONFIRM_MATCH_M of it.
+    confirmed_s: dict[int, float] = field(default_factory=dict, repr=False)
 
     def row(self) -> dict[str, Any]:
         return {
@@ -149,14 +189,19 @@ def run_encounter(
     tick_hz: float = 25.0,
     keep_series: bool = False,
     model: VehicleModel | None = None,
+    cruise_mps: float | None = None,
 ) -> EncounterResult:
-    """Run ``scenario`` in AUTO with ``avoidance``; ``feed`` is ``truth`` or ``tracked``."""
+    """Run ``scenario`` in AUTO with ``avoidance``; ``feed`` is ``truth`` or ``tracked``;
+    ``cruise_mps`` the guidance's cruise speed (the configured default if None)."""
     if feed not in ("truth", "tracked"):
         raise ValueError("feed must be truth or tracked")
     # One RK4 step per tick: stable and accurate here (the fastest mode, the thruster lag, is 0.15 s).
     sc = replace(scenario, sim=replace(scenario.sim, tick_hz=tick_hz, physics_dt_s=1.0 / tick_hz))
     sim = Simulator(sc, model or VehicleModel.load(sc.sim.model or None))
-    core = VehicleCore(replace(CoreParams(), avoidance=avoidance), list(sc.track.points))
+    params = replace(CoreParams(), avoidance=avoidance)
+    if cruise_mps is not None:
+        params = replace(params, guidance=replace(params.guidance, cruise_speed_mps=cruise_mps))
+    core = VehicleCore(params, list(sc.track.points))
     rng = np.random.default_rng(seed)
     sonar = sonar or SyntheticSonar()
     trk = Tracker(tracker or TrackerParams())
@@ -175,8 +220,11 @@ def run_encounter(
     turned = 0.0
     pending: list[Detection] = []
     checks: list[dict[str, Any]] = []
-    next_scan = sonar.period_s
-    centre = 0.0  # of the sweep under way, off the bow
+    confirmed: dict[int, float] = {}
+    sweeps = sonar.sweeps
+    plan = sweeps.next_sweep(0, 0.0, sonar.half_sector_rad)  # the sweep under way
+    swept = 0
+    sweep_start, next_scan = 0.0, sonar.sweep_s(plan)
     last_phase = Phase.TRACK
     keys = ("t", "north", "east", "heading", "r", "phase", "yaw_rate_cmd", "n_moment")
     series: dict[str, list[float]] = {k: [] for k in keys}
@@ -203,13 +251,22 @@ def run_encounter(
         if feed == "truth":
             core.contacts = [_truth_estimate(i, x, me, t) for i, x in xs.items()]
         else:
-            pending += _scan_slice(xs, own, t, dt, sonar, rng, centre)
+            pending += _scan_slice(xs, own, t, dt, sonar, rng, plan, sweep_start, next_scan - sweep_start)
             if t >= next_scan:
-                end_sweep(trk, own, pending, sonar.sector(centre), avoidance.safe_distance_m)
+                for tr in end_sweep(trk, own, pending, sonar.looked(plan), avoidance.safe_distance_m):
+                    _first_confirmations(confirmed, tr.x, xs, t)
                 pending = []
-                next_scan += sonar.period_s
-                wanted = core.sonar_centre_rad(own, sonar.steer, sonar.half_sector_rad, sonar.max_range_m)
-                centre = sonar.centre_rad(wanted)
+                swept += 1
+                wanted = core.sonar_centre_rad(
+                    own,
+                    sonar.steer,
+                    sonar.half_sector_rad,
+                    sonar.max_range_m,
+                    unconfirmed(trk, own),
+                    sweeps.keeps_bow,
+                )
+                plan = sweeps.next_sweep(swept, sonar.centre_rad(wanted), sonar.half_sector_rad)
+                sweep_start, next_scan = next_scan, next_scan + sonar.sweep_s(plan)
             core.contacts = contacts_at(trk, own)
         out = core.step(own, t)
         phase = out.avoidance.phase if out.avoidance is not None else Phase.TRACK
@@ -275,12 +332,26 @@ def run_encounter(
         float(cross),
         series if keep_series else {},
         checks,
+        confirmed,
     )
 
 
-def nominal_arrival(scenario: Scenario, tick_hz: float = 25.0) -> float:
+def _first_confirmations(
+    confirmed: dict[int, float], x: np.ndarray, truths: dict[int, np.ndarray], t: float
+) -> None:
+    """Records ``t`` for the true contact a confirmed track's state ``x`` lies near, the first time."""
+    near = [(math.hypot(*(v[:2] - x[:2])), i) for i, v in truths.items()]
+    if near:
+        d, i = min(near)
+        if d <= CONFIRM_MATCH_M:
+            confirmed.setdefault(i, t)
+
+
+def nominal_arrival(scenario: Scenario, tick_hz: float = 25.0, cruise_mps: float | None = None) -> float:
     """The arrival time on the undisturbed track: the same run with no contacts."""
-    r = run_encounter(replace(scenario, contacts=[]), AvoidanceParams(enabled=False), tick_hz=tick_hz)
+    r = run_encounter(
+        replace(scenario, contacts=[]), AvoidanceParams(enabled=False), tick_hz=tick_hz, cruise_mps=cruise_mps
+    )
     if r.arrival_s is None:
         raise RuntimeError(f"{scenario.name}: the track is not completed in {scenario.sim.duration_s} s")
     return r.arrival_s
@@ -293,21 +364,24 @@ def _scan_slice(
     dt: float,
     sonar: SyntheticSonar,
     rng: np.random.Generator,
-    centre_rad: float = 0.0,
+    plan: SweepPlan,
+    sweep_start_s: float,
+    sweep_s: float,
 ) -> list[Detection]:
-    """Detections whose beam passes during [t, t + dt): the beam sweeps the sector once per period."""
-    span = 2 * sonar.half_sector_rad
-    phase0 = (t % sonar.period_s) / sonar.period_s
-    phase1 = phase0 + dt / sonar.period_s
+    """Detections whose beam passes during [t, t + dt): the beam crosses the sweep's span once."""
+    centre_rad, half = plan.centre_rad, plan.half_rad
+    span = 2 * half
+    phase0 = ((t - sweep_start_s) % sweep_s) / sweep_s
+    phase1 = phase0 + dt / sweep_s
     out = []
     for x in xs.values():
         dn, de = x[0] - own.north_m, x[1] - own.east_m
         r = math.hypot(dn, de)
         b = math.remainder(math.atan2(de, dn) - own.heading_rad, 2 * math.pi)
         off = math.remainder(b - centre_rad, 2 * math.pi)  # from the sector's centre
-        if r > sonar.max_range_m or abs(off) > sonar.half_sector_rad:
+        if r > sonar.max_range_m or abs(off) > half:
             continue
-        where = (off + sonar.half_sector_rad) / span
+        where = (off + half) / span
         if not phase0 <= where < phase1 or rng.random() > sonar.p_detect:
             continue
         noisy_b = b + rng.normal(0, sonar.bearing_sigma_rad) + rng.normal(0, sonar.heading_sigma_rad)
@@ -323,7 +397,7 @@ def _scan_slice(
             )
         )
     for _ in range(rng.poisson(sonar.clutter_per_scan * dt / sonar.period_s)):
-        b = centre_rad + rng.uniform(-1, 1) * sonar.half_sector_rad
+        b = centre_rad + rng.uniform(-1, 1) * half
         r = rng.uniform(5.0, sonar.max_range_m)
         out.append(detection(own, sonar.noise, stamp_s=t, range_m=r, bearing_rad=b, strength=0.5))
     return out
