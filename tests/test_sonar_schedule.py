@@ -146,3 +146,16 @@ def test_the_oracle_calls_an_early_contact_feasible_and_a_late_one_beyond_the_se
     short = SyntheticSonar(p_detect=0.9, max_range_m=30.0)
     late = judge([head_on], 1.0, 50.0, short, 3, 350.0)
     assert not late.feasible and late.min_time_loss_s is None and late.largest_cpa_m < 50.0
+
+
+def test_the_schedule_bench_reports_bounds_beside_measured_gaps(tmp_path):
+    from ukwial.lab.revisit import bench_schedule
+
+    rows = bench_schedule(tmp_path)["rows"]
+    sector = [r for r in rows if r["schedule"] == "sector"]
+    survey = [r for r in rows if r["schedule"].startswith("survey")]
+    assert all(r["bound_any_bearing_s"] == "never" and r["bearings_never_seen"] > 200 for r in sector)
+    for r in survey:
+        assert r["bearings_never_seen"] == 0 and r["measured_any_bearing_s"] <= r["bound_any_bearing_s"]
+        assert r["measured_threat_s"] <= r["bound_threat_s"]
+    assert "never" in (tmp_path / "schedule.md").read_text()

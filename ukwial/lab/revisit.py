@@ -86,5 +86,7 @@ def bench_schedule(out: Path) -> dict[str, Any]:
     return {"rows": rows}
 
 
-def _r(v: float | None) -> float | None:
-    return None if v is None or not math.isfinite(v) else round(v, 1)
+def _r(v: float | None) -> float | str | None:
+    if v is not None and math.isinf(v):
+        return "never"
+    return None if v is None else round(v, 1)
