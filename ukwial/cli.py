@@ -12,6 +12,7 @@ from autopilot.sonar_schedule import SCHEDULES
 from autopilot.sonar_steering import DEFAULT_STEERING, STEERING
 from drivers.config import CanSpec, parse_host_port
 from drivers.errors import UkwialError
+from estimation.params import TrackerParams
 
 log = logging.getLogger("ukwial")
 
@@ -99,14 +100,19 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0 if summary.get("ok", True) else 1
 
 
+def _tracker(config: str | None) -> TrackerParams | None:
+    """The [tracker] of an autopilot TOML, or None for the defaults."""
+    if not config:
+        return None
+    from autopilot.config import AutopilotConfig
+
+    return AutopilotConfig.load(config).tracker
+
+
 def _cmd_campaign(args: argparse.Namespace) -> int:
     from ukwial.lab.campaign import run_campaign
 
-    tracker = None
-    if args.config:
-        from autopilot.config import AutopilotConfig
-
-        tracker = AutopilotConfig.load(args.config).tracker
+    tracker = _tracker(args.config)
     summary = run_campaign(
         Path(args.out),
         runs=args.runs,
@@ -124,11 +130,7 @@ def _cmd_encounter(args: argparse.Namespace) -> int:
     from ukwial.lab.encounter import SyntheticSonar
     from ukwial.lab.encounter_cmd import run_scenario
 
-    tracker = None
-    if args.config:
-        from autopilot.config import AutopilotConfig
-
-        tracker = AutopilotConfig.load(args.config).tracker
+    tracker = _tracker(args.config)
     summary = run_scenario(
         Path(args.scenario),
         Path(args.out),
