@@ -160,3 +160,40 @@ def _in_sector(s, half_sector_deg=60.0, range_m=120.0) -> bool:
     dn, de = c["north_m"] - own["north_m"], c["east_m"] - own["east_m"]
     rel = math.degrees(math.remainder(math.atan2(de, dn) - own["heading_rad"], 2 * math.pi))
     return math.hypot(dn, de) <= range_m and abs(rel) <= half_sector_deg
+
+
+ABEAM = ROOT / "sitl" / "scenarios" / "abeam.toml"
+
+
+def test_a_contact_on_a_collision_course_from_abeam_is_seen_and_avoided_over_vcan0(stack_factory, tmp_path):
+    """The contact keeps a bearing of 090 (never inside a bow sector): the survey's full circle
+    finds it, the sectors go to it, it is confirmed and passed at no less than D_b."""
+    d_b = 25.0
+    stack = stack_factory(lockstep=True, scenario=ABEAM)
+    stack.config = tmp_path / "avoidance.toml"
+    stack.config.write_text(f'[avoidance]\nsafe_distance_m = {d_b}\n[sonar]\nschedule = "survey"\n')
+    gcs = stack.start()
+    stack.wait_sim_time(3.0, 60)
+    for _ in range(20):
+        if gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mavlink.MAV_RESULT_ACCEPTED:
+            break
+        stack.wait_sim_time(stack.sim_time() + 0.5, 30)
+    for _ in range(20):
+        ack = gcs.command(mavlink.MAV_CMD_DO_SET_MODE, 1, Mode.AUTO)
+        if ack.result == mavlink.MAV_RESULT_ACCEPTED:
+            break
+        stack.wait_sim_time(stack.sim_time() + 0.5, 30)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+    gcs.wait_for("AIS_VESSEL", 300)
+    t_first = stack.sim_time()
+    gcs.wait_for("MISSION_ITEM_REACHED", 600)
+    gcs.drain()
+    truth = stack.truth()
+    # It was abeam, outside the bow's sector, until it was confirmed.
+    before = [s for s in truth if s["t_s"] <= t_first]
+    assert before and not any(_in_sector(s) for s in before[: len(before) // 2])
+    texts = [m.text for m in gcs.seen if m.get_type() == "STATUSTEXT"]
+    assert any(t.startswith("Avoidance") for t in texts), texts
+    cpa = min(_distance(s) for s in truth)
+    print(f"abeam: first AIS_VESSEL at about {t_first:.1f} s, CPA {cpa:.1f} m (D_b {d_b})")
+    assert cpa >= d_b
