@@ -144,6 +144,13 @@ def _cmd_encounter(args: argparse.Namespace) -> int:
     return 0 if summary["collisions"] == 0 and not summary["errors"] else 1
 
 
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from ukwial.lab.campaign_compare import compare
+
+    print(compare([Path(d) for d in args.dirs]), end="")
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from ukwial.lab.bench import run_loop_bench
 
@@ -242,6 +249,10 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--schedule", choices=SCHEDULES, help="the sonar's schedule (default: the space's)")
     c.add_argument("--out", required=True)
     c.set_defaults(func=_cmd_campaign)
+
+    k = sub.add_parser("compare", help="campaigns side by side, by class, against the oracle")
+    k.add_argument("dirs", nargs="+", help="campaign output directories")
+    k.set_defaults(func=_cmd_compare)
 
     e = sub.add_parser("encounter", help="one scenario TOML through the fast runner, judged by the oracle")
     e.add_argument("--scenario", required=True, help="scenario TOML; [vehicle] speed_mps is the cruise")
