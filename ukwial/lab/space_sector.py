@@ -102,7 +102,9 @@ def draw(seed: int) -> tuple[str, Scenario, float, SyntheticSonar]:
         m = Manoeuvre(float(rng.uniform(30.0, 100.0)), course_deg=(c.course_deg + turn) % 360)
         contacts.append(replace(c, manoeuvres=[m]))
     sonar = SyntheticSonar(
-        p_detect=float(rng.uniform(0.8, 0.95)), clutter_per_scan=float(rng.uniform(0.0, 2.0))
+        p_detect=float(rng.uniform(0.8, 0.95)),
+        clutter_per_scan=float(rng.uniform(0.0, 2.0)),
+        schedule="sector",
     )
     sc = Scenario(
         name=f"{kind}-{seed}",
