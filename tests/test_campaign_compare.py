@@ -50,3 +50,11 @@ def test_two_blocks_side_by_side_by_class(tmp_path):
     assert "| astern | a (seeds 0-1) | 1 | 1 | 0 of 0 | 0 of 1 |" in text  # 1 m of a largest 10 m
     assert "| astern | b (seeds 9-10) | 1 | 0 | 0 of 0 | 1 of 1 |" in text  # 9.5 of 10 m
     assert "| all | a (seeds 0-1) | 2 | 1 | 1 of 1 (100.0 %) | 0 of 1 | - |" in text
+
+
+def test_a_bearing_rounded_to_360_falls_in_the_first_bin():
+    from ukwial.lab.campaign_oracle import confirmed_in_time
+
+    row = _row(0, "head_on", 30.0, 25.0, True, 40.0)
+    row["start_bearing_deg"] = {"1": 360.0}
+    assert list(confirmed_in_time([row])) == ["000-030"]

@@ -75,7 +75,7 @@ def confirmed_in_time(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
                 continue
             ours = r.get("confirmed_s", {}).get(cid)
             sensor = o["confirm_s"].get(cid)
-            b = int(r["start_bearing_deg"][cid] // BIN_DEG) * BIN_DEG
+            b = int((r["start_bearing_deg"][cid] % 360) // BIN_DEG) * BIN_DEG  # 359.96 rounds to 360.0
             bins[b].append((ours is not None and ours <= latest, sensor is not None and sensor <= latest))
     return {
         f"{b:03d}-{b + BIN_DEG:03d}": {
