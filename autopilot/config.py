@@ -113,8 +113,9 @@ class SonarSection:
     # back to it); docs/decisions.md has the figures.
     steer: str = DEFAULT_STEERING
     # "survey": the whole circle after every survey_sectors sectors, so that a contact on a constant
-    # bearing abeam or astern is seen; "sector": sectors only (autopilot.sonar_schedule).
-    schedule: str = "survey"
+    # bearing abeam or astern is seen; "sector": sectors only (autopilot.sonar_schedule). The default
+    # stays "sector" until the survey keeps D_b on P2 over vcan0 (docs/decisions.md).
+    schedule: str = "sector"
     survey_sectors: int = 2
     survey_keep_bow: bool = True  # every sector keeps the bow in view; False: they turn to threats astern
     # Every sweep's confirmed contacts, with their sigmas, in STATE_DIR/logs/contacts.jsonl (rotated

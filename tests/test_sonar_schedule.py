@@ -32,7 +32,7 @@ def test_the_survey_puts_a_full_circle_after_every_n_sectors():
         schedule("spiral")
     with pytest.raises(ValueError):
         SonarSection(schedule="spiral").validate()
-    assert SonarSection().sweeps == Survey(2, True)
+    assert SonarSection().sweeps == SectorOnly() and SonarSection(schedule="survey").sweeps == Survey(2, True)
 
 
 def test_revisit_bounds_come_from_the_acoustic_round_trip_and_hold_in_the_runner():

@@ -38,7 +38,7 @@ def test_the_sector_looks_along_the_leg_in_auto_and_ahead_otherwise():
 def test_synthetic_sonar_centre_is_clamped_and_covers_what_it_sweeps():
     sonar = SyntheticSonar(p_detect=1.0, clutter_per_scan=0.0, steer="track")
     assert SyntheticSonar().steer == SonarSection().steer == "watch"  # the default, as [sonar] steer's
-    assert SyntheticSonar().schedule == SonarSection().schedule == "survey"
+    assert SyntheticSonar().schedule == SonarSection().schedule == "sector"
     assert sonar.centre_rad(math.radians(30.0)) == pytest.approx(math.radians(30.0))
     assert sonar.centre_rad(math.radians(170.0)) == pytest.approx(math.radians(117.0))
     assert SyntheticSonar(steer="bow").centre_rad(1.0) == 0.0

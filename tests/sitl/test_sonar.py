@@ -16,7 +16,9 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from autopilot.config import SonarSection
 from autopilot.modes import Mode
+from autopilot.sonar_schedule import FULL_CIRCLE_RAD, SonarTiming
 from ukwial.stack import ROOT
 
 P1 = ROOT / "sitl" / "scenarios" / "p1.toml"
@@ -38,24 +40,7 @@ def test_encounter_over_vcan0(stack_factory, tmp_path, d_b):
     stack = stack_factory(lockstep=True, scenario=_scenario(tmp_path))
     stack.config = tmp_path / "avoidance.toml"
     stack.config.write_text(f"[avoidance]\nsafe_distance_m = {d_b}\n")
-    gcs = stack.start()
-    stack.wait_sim_time(3.0, 60)
-    # Arming and AUTO need the AHRS and a healthy navigation solution (the DVL's TCP link up): a slow
-    # start of the autopilot process is retried for a few simulated seconds, not failed.
-    for _ in range(20):
-        if gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mavlink.MAV_RESULT_ACCEPTED:
-            break
-        stack.wait_sim_time(stack.sim_time() + 0.5, 30)
-    else:
-        raise AssertionError([m.text for m in gcs.seen if m.get_type() == "STATUSTEXT"])
-    for _ in range(20):
-        ack = gcs.command(mavlink.MAV_CMD_DO_SET_MODE, 1, Mode.AUTO)
-        if ack.result == mavlink.MAV_RESULT_ACCEPTED:
-            break
-        stack.wait_sim_time(stack.sim_time() + 0.5, 30)
-    assert ack.result == mavlink.MAV_RESULT_ACCEPTED, [
-        m.text for m in gcs.seen if m.get_type() == "STATUSTEXT"
-    ]
+    gcs = _armed_in_auto(stack)
     first = gcs.wait_for("AIS_VESSEL", 300)
     t_first = stack.sim_time()
     reached = gcs.wait_for("MISSION_ITEM_REACHED", 600)
@@ -66,8 +51,9 @@ def test_encounter_over_vcan0(stack_factory, tmp_path, d_b):
     print(f"D_b {d_b}: contact in the sector at {entered:.1f} s, first AIS_VESSEL at about {t_first:.1f} s")
     # Within five scans of the contact: five sweeps that can see it. It can come into the sector just
     # after the beam passed its bearing, and then the first of them ends almost six sweeps before
-    # the fifth does (one run over vcan0 confirmed it 45.7 s after it came in, 5.6 sweeps).
-    assert t_first - entered <= 6 * SCAN_S + 2.0
+    # the fifth does (one run over vcan0 confirmed it 45.7 s after it came in, 5.6 sweeps). With the
+    # survey schedule two of six sweeps are full circles: 80.6 s (one run of P2 took 62.9 s).
+    assert t_first - entered <= six_sweeps_s() + 2.0
 
     # The contact's most converged estimate (least course sigma) over the tracks that followed it: the
     # estimate is inside 3 sigma of the truth, with the sigmas of the autopilot's contact log
@@ -150,6 +136,39 @@ def test_encounter_over_vcan0(stack_factory, tmp_path, d_b):
     assert max(abs(s["own"]["east_m"]) for s in truth) > d_b / 4  # it did leave it to pass
 
 
+def six_sweeps_s() -> float:
+    """The longest six sweeps in a row of [sonar] schedule's default: with the survey, two of them
+    are full circles (the sector's 45 pings against the circle's 134)."""
+    timing, half = SonarTiming(), math.radians(60.0)
+    circle_s = SCAN_S * timing.pings(FULL_CIRCLE_RAD) / timing.pings(half)
+    sweeps = SonarSection().sweeps
+    lengths = [circle_s if sweeps.next_sweep(i, 0.0, half).full_circle else SCAN_S for i in range(12)]
+    return max(sum(lengths[i : i + 6]) for i in range(6))
+
+
+def _armed_in_auto(stack):
+    """Starts the stack, arms and sets AUTO; returns the ground station."""
+    gcs = stack.start()
+    stack.wait_sim_time(3.0, 60)
+    # Arming and AUTO need the AHRS and a healthy navigation solution (the DVL's TCP link up): a slow
+    # start of the autopilot process is retried for a few simulated seconds, not failed.
+    for _ in range(20):
+        if gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mavlink.MAV_RESULT_ACCEPTED:
+            break
+        stack.wait_sim_time(stack.sim_time() + 0.5, 30)
+    else:
+        raise AssertionError([m.text for m in gcs.seen if m.get_type() == "STATUSTEXT"])
+    for _ in range(20):
+        ack = gcs.command(mavlink.MAV_CMD_DO_SET_MODE, 1, Mode.AUTO)
+        if ack.result == mavlink.MAV_RESULT_ACCEPTED:
+            break
+        stack.wait_sim_time(stack.sim_time() + 0.5, 30)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED, [
+        m.text for m in gcs.seen if m.get_type() == "STATUSTEXT"
+    ]
+    return gcs
+
+
 def _distance(s) -> float:
     own, c = s["own"], s["contacts"][0]
     return math.hypot(c["north_m"] - own["north_m"], c["east_m"] - own["east_m"])
@@ -172,18 +191,7 @@ def test_a_contact_on_a_collision_course_from_abeam_is_seen_and_avoided_over_vca
     stack = stack_factory(lockstep=True, scenario=ABEAM)
     stack.config = tmp_path / "avoidance.toml"
     stack.config.write_text(f'[avoidance]\nsafe_distance_m = {d_b}\n[sonar]\nschedule = "survey"\n')
-    gcs = stack.start()
-    stack.wait_sim_time(3.0, 60)
-    for _ in range(20):
-        if gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mavlink.MAV_RESULT_ACCEPTED:
-            break
-        stack.wait_sim_time(stack.sim_time() + 0.5, 30)
-    for _ in range(20):
-        ack = gcs.command(mavlink.MAV_CMD_DO_SET_MODE, 1, Mode.AUTO)
-        if ack.result == mavlink.MAV_RESULT_ACCEPTED:
-            break
-        stack.wait_sim_time(stack.sim_time() + 0.5, 30)
-    assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+    gcs = _armed_in_auto(stack)
     gcs.wait_for("AIS_VESSEL", 300)
     t_first = stack.sim_time()
     gcs.wait_for("MISSION_ITEM_REACHED", 600)

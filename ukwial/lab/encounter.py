@@ -59,9 +59,9 @@ class SyntheticSonar:
     p_detect: float = 0.9
     clutter_per_scan: float = 1.0
     steer: str = DEFAULT_STEERING  # bow, watch or track: as the autopilot steers the Ping360's sector
-    # As [sonar] schedule's default: the whole circle after every survey_sectors sectors; "sector":
-    # sectors only.
-    schedule: str = "survey"
+    # As [sonar] schedule's default: sectors only; "survey": the whole circle after every
+    # survey_sectors sectors (the whole-space campaign's draws ask for it).
+    schedule: str = "sector"
     survey_sectors: int = 2
     survey_keep_bow: bool = True  # every sector keeps the bow in view, as without the circles
 
