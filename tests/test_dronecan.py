@@ -73,7 +73,7 @@ def test_transfer_ids_increment_per_type(pair):
     for _ in range(40):
         a.broadcast(raw_command([0] * 6))
     assert len(b.poll()) == 40
-    assert a._transfer_ids[1030] == 40 % 32
+    assert a.node._next_transfer_ids[1030] == 40 % 32
 
 
 def test_garbage_frames_are_counted_not_raised(pair):
