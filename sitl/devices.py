@@ -24,23 +24,43 @@ ESC_NODE_ID_BASE = 20  # ESC index i is DroneCAN node 20 + i
 
 @dataclass
 class EscNode:
-    """One ESC: follows RawCommand[esc_index], zeroes its output when commands stop (as real ESCs do)."""
+    """One ESC on thruster slot ``esc_index``: follows RawCommand[command_index] (its ``esc_index``
+    parameter, normally its slot), spins the other way when ``reversed`` (``ctl_dir``), and zeroes its
+    output when commands stop (as real ESCs do). A ``stopped`` ESC is dead: no thrust, no frames."""
 
     esc_index: int
+    command_index: int = -1  # -1: the slot
+    reversed: bool = False
+    stopped: bool = False
     command: int = 0
     last_command_s: float = -math.inf
     timed_out: bool = True
     error_count: int = 0
     temperature_k: float = 293.15
 
+    def __post_init__(self) -> None:
+        if self.command_index < 0:
+            self.command_index = self.esc_index
+
     @property
     def node_id(self) -> int:
+        """The static node id of this slot (a dynamically allocated ESC gets its own)."""
         return ESC_NODE_ID_BASE + self.esc_index
+
+    def accept_raw(self, commands: list[int], now_s: float) -> None:
+        """One RawCommand: the value at this ESC's index, if the message has one."""
+        if not self.stopped and 0 <= self.command_index < len(commands):
+            self.accept(commands[self.command_index], now_s)
 
     def accept(self, command: int, now_s: float) -> None:
         self.command = max(-RAW_COMMAND_MAX, min(RAW_COMMAND_MAX, int(command)))
         self.last_command_s = now_s
         self.timed_out = False
+
+    @property
+    def health(self) -> int:
+        """NodeStatus health: WARNING while its commands have stopped after it had them."""
+        return 1 if self.timed_out and self.error_count > 0 else 0
 
     def thrust_demand_n(self, now_s: float, timeout_s: float, layout: ThrusterLayout) -> float:
         if now_s - self.last_command_s > timeout_s:
@@ -48,7 +68,10 @@ class EscNode:
                 self.error_count += 1
                 self.timed_out = True
             self.command = 0
-        return command_to_thrust(self.command, layout)
+        if self.stopped:
+            return 0.0
+        thrust = command_to_thrust(self.command, layout)
+        return -thrust if self.reversed else thrust
 
     def status(
         self, thrust_n: float, params: ThrusterDynamicsParams, layout: ThrusterLayout, dt_s: float
@@ -69,11 +92,12 @@ class EscNode:
             temperature=self.temperature_k,
             rpm=round(rpm),
             power_rating_pct=round(100 * power_w / params.max_power_w),
-            esc_index=self.esc_index,
+            esc_index=self.command_index,
         )
 
 
 def node_status(uptime_s: float) -> object:
+    """A NodeStatus as a third party sends it (tests); our nodes publish theirs through dronecan."""
     ns = dronecan.uavcan.protocol.NodeStatus
     return ns(uptime_sec=int(uptime_s), health=0, mode=0, sub_mode=0, vendor_specific_status_code=0)
 

@@ -104,6 +104,33 @@ class SensorsSpec:
 
 
 @dataclass(frozen=True)
+class EscSpec:
+    """The six ESC nodes as they are set up, per physical slot (front_starboard, front_port,
+    aft_starboard, aft_port, then the vertical pair): the ``esc_index`` and ``ctl_dir`` each one is
+    configured with (empty: 0-5 and 0), whether they ask for a dynamic node id, and when one goes
+    silent (sim seconds; empty or negative: never)."""
+
+    dynamic_node_id: bool = False
+    index: list[int] = field(default_factory=list)
+    direction: list[int] = field(default_factory=list)
+    stop_at_s: list[float] = field(default_factory=list)
+    serial: str = "ukwial-sitl"  # with the slot, the seed of each ESC's unique id
+
+    def validate(self) -> None:
+        for name, values in (
+            ("index", self.index),
+            ("direction", self.direction),
+            ("stop_at_s", self.stop_at_s),
+        ):
+            if values and len(values) != 6:
+                raise ValueError(f"escs.{name} needs one value per ESC (6)")
+        if any(not 0 <= i <= 31 for i in self.index):
+            raise ValueError("escs.index values are 0-31")
+        if any(d not in (0, 1) for d in self.direction):
+            raise ValueError("escs.direction values are 0 (normal) or 1 (reversed)")
+
+
+@dataclass(frozen=True)
 class Scenario:
     name: str = "unnamed"
     description: str = ""
@@ -114,6 +141,7 @@ class Scenario:
     sim: SimSpec = field(default_factory=SimSpec)
     sensors: SensorsSpec = field(default_factory=SensorsSpec)
     contacts: list[ContactSpec] = field(default_factory=list)
+    escs: EscSpec = field(default_factory=EscSpec)
 
     def validate(self) -> None:
         for n, e in self.track.points:

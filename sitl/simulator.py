@@ -27,11 +27,12 @@ import numpy as np
 
 from drivers import strict_json
 from drivers.ahrs import AhrsSample, ahrs_solution
-from drivers.canbus import PRIORITY_HIGH, PRIORITY_LOW, PRIORITY_LOWEST, DroneCANPort, data_type_id
+from drivers.canbus import DroneCANPort, data_type_id
 from drivers.dvl import DvlDeadReckoning, DvlVelocity, dead_reckoning_report, velocity_report
 from drivers.thrusters import ESC_COUNT, ThrusterLayout
+from sitl.can_nodes import SitlNodes
 from sitl.contacts import ContactState, contact_state
-from sitl.devices import AhrsNoise, DvlServer, EscNode, node_status
+from sitl.devices import AhrsNoise, DvlServer, EscNode
 from sitl.model import VehicleModel, initial_state, rk4_step, saturate_thrust
 from sitl.scenario import Scenario
 from sitl.sonar import SonarServer
@@ -62,7 +63,13 @@ class Simulator:
         self.x = initial_state(
             s.vehicle.north_m, s.vehicle.east_m, math.radians(s.vehicle.heading_deg), s.vehicle.speed_mps
         )
-        self.escs = [EscNode(i) for i in range(ESC_COUNT)]
+        e = s.escs
+        self.escs = [
+            EscNode(
+                i, command_index=e.index[i] if e.index else i, reversed=bool(e.direction and e.direction[i])
+            )
+            for i in range(ESC_COUNT)
+        ]
         self.rng = np.random.default_rng(s.sim.seed)
         a = s.sensors.ahrs
         self.ahrs_noise = AhrsNoise(
@@ -79,8 +86,8 @@ class Simulator:
         return 1.0 / self.scenario.sim.tick_hz
 
     def command(self, commands: list[int]) -> None:
-        for esc, cmd in zip(self.escs, commands, strict=False):
-            esc.accept(cmd, self.t_s)
+        for esc in self.escs:
+            esc.accept_raw(commands, self.t_s)
 
     def thrust_demand_n(self) -> np.ndarray:
         timeout = self.model.thrusters.command_timeout_s
@@ -178,17 +185,12 @@ class SitlRunner:
     sonar: SonarServer | None = None
     commands_received: int = 0
     ticks: int = 0
-    _ports: dict[int, DroneCANPort] = field(default_factory=dict)
+    nodes: SitlNodes = field(init=False)
     _absent: bool = True
 
     def __post_init__(self) -> None:
-        bus = self.can_port.bus
         # Each device is its own DroneCAN node on the one bus.
-        for esc in self.sim.escs:
-            self._ports[esc.node_id] = DroneCANPort(bus, esc.node_id)
-        self._ports[self.sim.scenario.sensors.ahrs.node_id] = DroneCANPort(
-            bus, self.sim.scenario.sensors.ahrs.node_id
-        )
+        self.nodes = SitlNodes(self.can_port, self.sim.scenario, self.sim.escs)
 
     def _every(self, rate_hz: float) -> bool:
         period = max(1, round(self.sim.scenario.sim.tick_hz / rate_hz))
@@ -200,7 +202,7 @@ class SitlRunner:
         deadline = time.monotonic() + timeout_s
         while True:
             wait = max(0.0, deadline - time.monotonic()) if not got else 0.0
-            received = self.can_port.poll(timeout_s=wait)
+            received = self.nodes.poll(self.sim.t_s, timeout_s=wait)
             for r in received:
                 if r.data_type_id == RAW_COMMAND_DTID:
                     self.sim.command([int(c) for c in r.payload.cmd])
@@ -226,10 +228,7 @@ class SitlRunner:
             by_esc = {t.esc_index: float(thrust[i]) for i, t in enumerate(sim.layout.thrusters)}
             for esc in sim.escs:
                 status = esc.status(by_esc.get(esc.esc_index, 0.0), sim.model.thrusters, sim.layout, 0.1)
-                self._ports[esc.node_id].broadcast(status, PRIORITY_LOW)
-        if self._every(1.0):
-            for port in self._ports.values():
-                port.broadcast(node_status(sim.t_s), PRIORITY_LOWEST)
+                self.nodes.broadcast_status(esc, status)
         if self.truth_log is not None and self._every(sim.scenario.sim.truth_rate_hz):
             self.truth_log.write(strict_json.dumps(sim.truth()) + "\n")
             self.truth_log.flush()  # readers (tests, plots) follow the log live
@@ -240,7 +239,7 @@ class SitlRunner:
 
     def _cue(self) -> None:
         sim = self.sim
-        self._ports[sim.scenario.sensors.ahrs.node_id].broadcast(ahrs_solution(sim.ahrs()), PRIORITY_HIGH)
+        self.nodes.broadcast_ahrs(ahrs_solution(sim.ahrs()))
 
     def tick(self, *, lockstep: bool) -> None:
         self.publish()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import signal
 import sys
@@ -36,10 +37,12 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
 
     scenario = Scenario.load(args.scenario)
     if args.duration is not None:
-        import dataclasses
-
         scenario = dataclasses.replace(
             scenario, sim=dataclasses.replace(scenario.sim, duration_s=args.duration)
+        )
+    if args.dynamic_node_id:
+        scenario = dataclasses.replace(
+            scenario, escs=dataclasses.replace(scenario.escs, dynamic_node_id=True)
         )
     dvl_port = parse_host_port(args.dvl, "--dvl")[1] if args.dvl else None
     sonar_port = parse_host_port(args.sonar, "--sonar")[1] if args.sonar else None
@@ -210,6 +213,11 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--dvl", help="HOST:PORT for the DVL's TCP server (default from the scenario)")
     s.add_argument("--duration", type=float, help="override the scenario's duration, s")
     s.add_argument("--sonar", help="HOST:PORT for the sonar's UDP endpoint (default from the scenario)")
+    s.add_argument(
+        "--dynamic-node-id",
+        action="store_true",
+        help="the ESC nodes start without an id and ask the bus's allocator for one",
+    )
     s.set_defaults(func=_cmd_sitl)
 
     a = sub.add_parser("autopilot", help="run the vehicle autopilot")

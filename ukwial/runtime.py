@@ -23,8 +23,6 @@ from sitl.scenario import Scenario
 from sitl.simulator import Simulator, SitlRunner, open_truth_log
 from sitl.sonar import SonarServer
 
-SITL_NODE_ID = 1  # the simulator's own listener node (it only receives)
-
 
 def build_sitl(
     scenario: Scenario,
@@ -49,7 +47,7 @@ def build_sitl(
             spec = dataclasses.replace(spec, port=sonar_port)
         sonar = SonarServer(spec, np.random.default_rng(scenario.sim.seed + 1000))
         sonar.open()
-    port = DroneCANPort(open_bus(can), SITL_NODE_ID)
+    port = DroneCANPort(open_bus(can), None)  # a listener; the devices are nodes of their own
     return SitlRunner(sim, port, dvl, open_truth_log(truth_log), sonar)
 
 
