@@ -23,6 +23,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from autopilot import mission as missions
 from autopilot import params as parameters
 from autopilot import telemetry
+from autopilot.bus_node import BusNode
 from autopilot.config import AutopilotConfig
 from autopilot.link import DEFAULT_RATES_HZ, Router, StreamScheduler
 from autopilot.link_commands import LINK_COMMANDS, data_stream, link_command
@@ -85,6 +86,8 @@ class AutopilotApp:
     _load: float = 0.0
     longest_cycle_ms: float = 0.0  # of the control cycle's compute, since start (logged at close)
     _planner: PlanWorker | None = None
+    bus: BusNode = field(init=False)
+    _bus_checked_s: float = 0.0
 
     def __post_init__(self) -> None:
         self._defaults = self.config
@@ -92,6 +95,9 @@ class AutopilotApp:
             stored = parameters.load_overrides(self.state_dir / "params.toml")
             self.config = parameters.apply_overrides(self.config, stored, str(self.state_dir / "params.toml"))
         self.core = VehicleCore(self.config.core_params(), [])
+        self.bus = BusNode(self.can_port, self.config.can, self.state_dir)
+        self.bus.serve_restart(lambda: self.core.armed)
+        self.core.arming_check = self.bus.arming_block
         self.navigator = Navigator(self.config.navigation)
         self.sonar_front = SonarFront(Tracker(self.config.tracker), self.sonar, self.contact_log)
         origin = Origin(self.config.origin.lat_deg, self.config.origin.lon_deg)
@@ -171,9 +177,21 @@ class AutopilotApp:
             self._fuse_dvl()
             self._handle_mavlink()
             self._watchdog()
+        self._check_bus()
         self._periodic()
         self._account_load(time.monotonic() - t_busy)
         return ran
+
+    def _check_bus(self) -> None:
+        """The thruster map gates arming; NodeStatus says how we are; a lost ESC is announced."""
+        now = time.monotonic()
+        if now - self._bus_checked_s < 0.2:
+            return
+        self._bus_checked_s = now
+        ahrs_ok = not self._failsafe_active and self.navigator.solution() is not None
+        for problem in self.bus.update(ahrs_ok=ahrs_ok, control_ok=not self._fault_active):
+            if self.core.armed or now - self._boot_wall_s > self.config.can.esc_discovery_s:
+                self.core.announce(problem, mavlink.MAV_SEVERITY_WARNING)
 
     def _account_load(self, busy_s: float) -> None:
         self._busy_s += busy_s
@@ -310,8 +328,10 @@ class AutopilotApp:
     def _health(self) -> telemetry.Health:
         now = time.monotonic()
         own = self.navigator.solution()
-        escs = len(self.esc_status) >= 4 and all(
-            now - s.stamp_s < ESC_STALE_S for s in self.esc_status.values()
+        escs = (
+            len(self.esc_status) >= 4
+            and all(now - s.stamp_s < ESC_STALE_S for s in self.esc_status.values())
+            and not self.bus.problems
         )
         return telemetry.Health(
             ahrs=not self._failsafe_active and own is not None,
@@ -353,6 +373,7 @@ class AutopilotApp:
 
     def close(self) -> None:
         self.dvl.close()
+        self.bus.close()
         self.can_port.close()
         self.sonar_front.close()
         if self._planner is not None:

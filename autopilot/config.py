@@ -36,9 +36,34 @@ class CanSection:
     bus: str = "socketcan:vcan0"
     ahrs_node_id: int = 30
     ahrs_timeout_s: float = 0.5  # wall time without an AHRS frame before thrust is cut
+    # The ESC nodes found on the bus must match the layout before arming (esc_index 0-5 once each).
+    esc_check: bool = True
+    esc_index_param: str = "esc_index"
+    esc_direction_param: str = "ctl_dir"
+    esc_direction: list[int] = field(default_factory=list)  # ctl_dir per ESC index; empty: all 0
+    esc_discovery_s: float = 5.0  # after start, a failing check asks to wait, not refuses
+    # The dynamic node id allocator (dronecan's CentralizedServer), its table in STATE_DIR/dna.sqlite.
+    allocator: bool = True
+    allocation_range: list[int] = field(default_factory=lambda: [20, 125])
+    node_name: str = "io.ukwial.autopilot"
 
     def validate(self) -> None:
         CanSpec.parse(self.bus)
+        if self.esc_direction and (
+            len(self.esc_direction) != 6 or any(d not in (0, 1) for d in self.esc_direction)
+        ):
+            raise ValueError("can.esc_direction needs six values of 0 or 1")
+        lo_hi = self.allocation_range
+        if len(lo_hi) != 2 or not 1 <= lo_hi[0] < lo_hi[1] <= 125:
+            raise ValueError("can.allocation_range is [first, last] within 1..125")
+        if not 0 <= self.esc_discovery_s <= 120:
+            raise ValueError("can.esc_discovery_s must be 0..120 s")
+        if not self.node_name or len(self.node_name) > 80:
+            raise ValueError("can.node_name must be 1..80 characters")
+
+    @property
+    def expected_direction(self) -> tuple[int, ...]:
+        return tuple(self.esc_direction) if self.esc_direction else (0,) * 6
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import logging
 import math
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -109,6 +109,7 @@ class VehicleCore:
         self.rejected: Counter[str] = Counter()
         self.last_stamp_s: float | None = None
         self.guided_holding = False
+        self.arming_check: Callable[[], tuple[int, str] | None] = lambda: None  # outside the core
 
     # ---- configuration and mission --------------------------------------------------------------
     def apply_params(self, params: CoreParams) -> None:
@@ -193,15 +194,15 @@ class VehicleCore:
         return self.own is not None and self.own.healthy
 
     def arm(self, arm: bool, force: bool = False) -> tuple[int, str]:
-        if not arm:
-            if self.armed:
-                self.armed = False
-                self.announce("Disarmed")
-            return mavlink.MAV_RESULT_ACCEPTED, ""
-        if self.armed:
+        if not arm and self.armed:
+            self.armed = False
+            self.announce("Disarmed")
+        if not arm or self.armed:
             return mavlink.MAV_RESULT_ACCEPTED, ""
         if self.own is None and not force:
             return mavlink.MAV_RESULT_DENIED, "Arm: no AHRS"
+        if not force and (block := self.arming_check()) is not None:
+            return block
         if MODES[self.mode].needs_position and not self._nav_ok() and not force:
             return mavlink.MAV_RESULT_DENIED, "Arm: navigation not healthy"
         self.armed = True

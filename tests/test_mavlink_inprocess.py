@@ -298,7 +298,8 @@ def test_tcp_and_serial_endpoints(tmp_path):
     try:
         mav_tcp, mav_ser = mavlink.MAVLink(None), mavlink.MAVLink(None)
         got_tcp = got_ser = False
-        for _ in range(60):
+        end = time.monotonic() + 10.0  # heartbeats come at 1 Hz of wall time
+        while time.monotonic() < end:
             s.run(0.1)
             with contextlib.suppress(BlockingIOError):
                 got_tcp |= any(

@@ -44,6 +44,7 @@ class InProcessLoop:
     config: AutopilotConfig
     mavlink: list[str] = field(default_factory=list)  # endpoints, e.g. for a ground station in a test
     state_dir: Path | None = None  # persistent state; a temporary directory when None
+    find_escs: bool = True  # wait (on the wall clock, the simulation held) for the ESC nodes
     runner: SitlRunner = field(init=False)
     app: AutopilotApp = field(init=False)
     truth: list[dict[str, Any]] = field(default_factory=list)
@@ -72,6 +73,8 @@ class InProcessLoop:
         state = self.state_dir or Path(self.state.name)
         self.app = build_autopilot(cfg, can, state_dir=state, track_forced=bool(self.scenario.track.points))
         self.app.on_cycle = self._record
+        if self.find_escs:
+            self.wait_for_escs()
 
     def _record(self, out: CycleOutput) -> None:
         self.cycles.append(out)
@@ -94,6 +97,16 @@ class InProcessLoop:
     def run_until(self, t_s: float) -> None:
         while self.runner.sim.t_s < t_s - 1e-9:
             self.tick()
+
+    def wait_for_escs(self, wall_s: float = 15.0) -> None:
+        """Run the two buses, the simulation held, until the autopilot has found the six ESC nodes
+        (NodeStatus, node info and parameters come on the wall clock, which lockstep outruns)."""
+        end = time.monotonic() + wall_s
+        while self.app.bus.arming_block() is not None:
+            if time.monotonic() > end:
+                raise RuntimeError(f"ESCs not found: {self.app.bus.check()}")
+            self.runner.absorb_commands(0.0)
+            self.app.spin_once(timeout_s=0.005)
 
     def start_auto(self, settle_s: float = 2.0) -> None:
         """Let navigation converge, then arm and switch to AUTO with MAVLink commands."""

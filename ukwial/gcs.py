@@ -82,6 +82,21 @@ class GroundStation:
         self.send(mavlink.MAVLink_command_long_message(target_system, 1, cmd, 0, *p))
         return self.wait_for("COMMAND_ACK", timeout_s, lambda m: m.command == cmd, since=mark)
 
+    def arm(self, within_s: float = 30.0) -> Any:
+        """Arm, asked again while it is TEMPORARILY_REJECTED (the autopilot still finding its ESC
+        nodes, or navigation not yet converged), as an operator would; returns the last ack."""
+        deadline = time.monotonic() + within_s
+        while True:
+            ack = self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+            if ack.result != mavlink.MAV_RESULT_TEMPORARILY_REJECTED or time.monotonic() > deadline:
+                return ack
+            time.sleep(0.5)
+
+    def wait_motors_healthy(self, timeout_s: float = 30.0) -> Any:
+        """The first SYS_STATUS that says the ESCs are all in place and reporting."""
+        bit = mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+        return self.wait_for("SYS_STATUS", timeout_s, lambda m: m.onboard_control_sensors_health & bit)
+
     def connect(self, timeout_s: float = 60.0) -> Any:
         """A heartbeat from the vehicle that arrives after this call (so a restarted vehicle's)."""
         hb = mavlink.MAVLink_heartbeat_message(

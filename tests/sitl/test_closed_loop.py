@@ -27,7 +27,7 @@ def arm_and_mode(gcs, mode: Mode, within_s: float = 30.0) -> None:
     """Arm, then the mode, asked again while it is TEMPORARILY_REJECTED (navigation not yet healthy:
     the first DVL fix can take longer than the test's settling time on a loaded machine), as a
     ground station's operator would."""
-    assert gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == ACCEPTED
+    assert gcs.arm().result == ACCEPTED
     deadline = time.monotonic() + within_s
     while True:
         ack = gcs.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode)

@@ -56,7 +56,7 @@ def test_pymavlink_mission_parameters_and_restart(stack_factory):
     assert len(back) == len(sent) and all(same_item(a, b) for a, b in zip(back, sent, strict=True))
 
     stack.wait_sim_time(3.0, 60)
-    assert gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == ACCEPTED
+    assert gcs.arm().result == ACCEPTED
     assert gcs.command(mavlink.MAV_CMD_DO_SET_MODE, 1, Mode.AUTO).result == ACCEPTED
     hb = gcs.wait_for("HEARTBEAT", 10, lambda m: m.custom_mode == Mode.AUTO)
     assert mavutil.mode_string_v10(hb) == "AUTO"
@@ -82,6 +82,7 @@ def test_mavproxy_ground_station(stack_factory, tmp_path):
     stack = stack_factory(lockstep=True, scenario=SHORT)
     stack.track_from_scenario = False
     stack.start()
+    stack.gcs.wait_motors_healthy()  # the ESC nodes found: arming will not be asked to wait
     stack.gcs.close()  # MAVProxy is the only ground station on the link from here on
     stack.gcs = None
     wp = tmp_path / "mission.txt"
@@ -145,6 +146,7 @@ def test_mavsdk_ground_station(stack_factory):
     stack = stack_factory(lockstep=True, scenario=SHORT)
     stack.track_from_scenario = False
     stack.start()
+    stack.gcs.wait_motors_healthy()  # the ESC nodes found: arming will not be asked to wait
     stack.gcs.close()
     stack.gcs = None
     result = asyncio.run(asyncio.wait_for(_mavsdk_session(stack.mav_port), 240))
