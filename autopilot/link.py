@@ -1,9 +1,13 @@
-"""The MAVLink link at the edge: several endpoints, routing between them, a .tlog, and stream rates.
+"""The MAVLink link at the edge: several endpoints, signing, routing between them, a .tlog, and
+stream rates.
 
-Routing follows ArduPilot's rule: a message addressed to another system (or broadcast) is forwarded
-unchanged to every other endpoint and peer, so a ground station on one link sees what a companion
-computer sends on another; messages for us are returned to the vehicle. Our own messages are packed
-once and written to every endpoint (or only to the peer a reply is for).
+Every packet passes the signing check first (``drivers/mavlink_signing.py``; with no key, all pass).
+Routing follows ArduPilot's rule, on the endpoints configured to forward only (``[mavlink] forward``):
+a message addressed to another system (or broadcast) is forwarded unchanged to the other forwarding
+endpoints and peers, so a ground station on one link sees what a companion computer sends on another.
+Reboot and shutdown commands, SERIAL_CONTROL, FTP and SETUP_SIGNING are never forwarded. Messages for
+us are returned to the vehicle. Our own messages are packed (and signed) once and written to every
+endpoint (or only to the peer a reply is for).
 """
 
 from __future__ import annotations
@@ -16,9 +20,27 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from drivers.mavlink_port import Endpoint, make_codec
+from drivers.mavlink_signing import Signing
 from drivers.tlog import TlogWriter
 
 log = logging.getLogger(__name__)
+
+
+NEVER_FORWARDED_MESSAGES = frozenset(
+    {
+        mavlink.MAVLINK_MSG_ID_SERIAL_CONTROL,
+        mavlink.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL,
+        mavlink.MAVLINK_MSG_ID_SETUP_SIGNING,
+    }
+)
+NEVER_FORWARDED_COMMANDS = frozenset({mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN})
+
+
+def never_forwarded(msg: mavlink.MAVLink_message) -> bool:
+    """Messages that could reboot, lock up or re-key another system, or open a shell or files on it."""
+    if msg.get_msgId() in NEVER_FORWARDED_MESSAGES:
+        return True
+    return msg.get_type() in ("COMMAND_LONG", "COMMAND_INT") and int(msg.command) in NEVER_FORWARDED_COMMANDS
 
 
 @dataclass
@@ -27,12 +49,15 @@ class Router:
     system_id: int
     component_id: int
     tlog: TlogWriter | None = None
+    signing: Signing = field(default_factory=lambda: Signing(None))
+    forwarding: frozenset[str] = frozenset()  # specs of the endpoints that forward
     forwarded: int = 0
     dropped: Counter[str] = field(default_factory=Counter)
     _codec: mavlink.MAVLink = field(init=False)
 
     def __post_init__(self) -> None:
         self._codec = make_codec(self.system_id, self.component_id)
+        self.signing.arm_codec(self._codec)
 
     def poll(self) -> list[tuple[Any, Any]]:
         """Messages for this vehicle, with the channel each came from; forwards the rest."""
@@ -42,12 +67,18 @@ class Router:
                 raw = msg.get_msgbuf()
                 if self.tlog is not None:
                     self.tlog.write(bytes(raw))
+                if not self.signing.admit(msg):
+                    self.dropped["signing"] += 1
+                    continue
                 if msg.get_srcSystem() == self.system_id and msg.get_srcComponent() == self.component_id:
                     self.dropped["own_id"] += 1  # a loop, or someone using our identity
                     continue
                 target = getattr(msg, "target_system", 0)
-                if target != self.system_id:
-                    self._forward(bytes(raw), channel)
+                if target != self.system_id and ep.spec in self.forwarding:
+                    if never_forwarded(msg):
+                        self.dropped["not_forwarded"] += 1
+                    else:
+                        self._forward(bytes(raw), channel)
                 if target in (0, self.system_id):
                     mine.append((msg, channel))
                 else:
@@ -56,17 +87,20 @@ class Router:
 
     def _forward(self, raw: bytes, channel: Any) -> None:
         for ep in self.endpoints:
-            ep.write(raw, exclude=channel)
+            if ep.spec in self.forwarding:
+                ep.write(raw, exclude=channel)
         self.forwarded += 1
 
     def send(self, msg: mavlink.MAVLink_message, to: Any = None) -> None:
         """Pack with our ids; to every endpoint, or only to channel ``to``."""
+        self.signing.before_send(self._codec)
         try:
             data = msg.pack(self._codec)
         except Exception as err:  # a field out of its wire range is our bug, not a reason to stop
             self.dropped["encode_error"] += 1
             log.warning("cannot pack %s: %s", msg.get_type(), err)
             return
+        self.signing.after_send(self._codec)
         self._codec.seq = (self._codec.seq + 1) % 256
         if self.tlog is not None:
             self.tlog.write(data)
@@ -79,6 +113,7 @@ class Router:
                     ep.write_to(data, to[1])
 
     def close(self) -> None:
+        self.signing.close()
         for ep in self.endpoints:
             ep.close()
         if self.tlog is not None:
@@ -122,6 +157,7 @@ DEFAULT_RATES_HZ: dict[str, float] = {
     "HOME_POSITION": 0.2,
     "AIS_VESSEL": 1.0,
     "COLLISION": 1.0,
+    "NAMED_VALUE_INT": 0.5,  # the signing counters
 }
 
 

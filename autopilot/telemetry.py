@@ -294,6 +294,19 @@ class Snapshot:
     mission_current: Callable[[], Any]
     health: Callable[[], Health]
     load_fraction: float
+    signing: Any = None  # drivers.mavlink_signing.Signing of the link
+
+
+def signing_status(signing: Any, time_boot_ms: int) -> list[Any]:
+    """The link's signing health as NAMED_VALUE_INT: on (1/0) and the good / bad / rejected /
+    unsigned packet counts."""
+    c = signing.counters
+    values = (("SIG_ON", int(signing.active)), ("SIG_GOOD", c.good), ("SIG_BAD", c.bad))
+    values += (("SIG_REJ", c.rejected), ("SIG_UNSGN", c.unsigned))
+    return [
+        mavlink.MAVLink_named_value_int_message(time_boot_ms, name.encode(), min(v, 2**31 - 1))
+        for name, v in values
+    ]
 
 
 def _nav_controller(s: Snapshot) -> Any:
@@ -321,6 +334,7 @@ STREAMS: dict[str, tuple[bool, Callable[[Snapshot], Any]]] = {
     "GLOBAL_POSITION_INT": (True, lambda s: global_position(s.own, s.origin, s.time_boot_ms)),
     "VFR_HUD": (True, lambda s: vfr_hud(s.own, s.cycle, s.max_thrust_n)),
     "NAV_CONTROLLER_OUTPUT": (True, _nav_controller),
+    "NAMED_VALUE_INT": (False, lambda s: signing_status(s.signing, s.time_boot_ms) if s.signing else None),
 }
 
 

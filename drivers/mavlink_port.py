@@ -14,15 +14,17 @@ can forward to the other peers without echoing back.
 from __future__ import annotations
 
 import logging
+import math
 import os
 import socket
+import time
 from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from drivers.config import parse_host_port
+from drivers.config import local_address_for, parse_host_port
 from drivers.errors import ConfigError, DriverError
 
 log = logging.getLogger(__name__)
@@ -67,6 +69,10 @@ class Endpoint:
             if m.get_type() == "BAD_DATA":
                 self.dropped["bad_data"] += 1
                 continue
+            if isinstance(m, mavlink.MAVLink_unknown):
+                # Not in our dialect: pymavlink checked neither its CRC nor anything else.
+                self.dropped["unknown_msgid"] += 1
+                continue
             self.received += 1
             out.append(m)
         return out
@@ -103,12 +109,19 @@ _NOBODY = object()
 
 @dataclass
 class UdpEndpoint(Endpoint):
+    """``udpin`` binds where it is told and answers its senders: at most ``max_peers`` of them, each
+    forgotten after ``peer_timeout_s`` of silence. ``udpout`` binds its own side where the route to
+    its peer leaves (loopback for a local peer) and hears that peer only."""
+
     datagrams = True
     listen: bool = False
     host: str = "127.0.0.1"
     port: int = 14550
-    peers: list[tuple[str, int]] = field(default_factory=list)
+    max_peers: int = 8
+    peer_timeout_s: float = 30.0
+    peers: dict[tuple[str, int], float] = field(default_factory=dict)  # address -> last heard
     _sock: socket.socket = field(init=False)
+    _fixed: tuple[str, int] | None = None
 
     def __post_init__(self) -> None:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -118,11 +131,24 @@ class UdpEndpoint(Endpoint):
                 sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
                 sock.bind((self.host, self.port))
             else:
-                self.peers.append((self.host, self.port))
-        except OSError as err:
+                sock.bind((local_address_for(self.host, self.port), 0))
+                self._fixed = (socket.gethostbyname(self.host), self.port)
+                self.peers[self._fixed] = math.inf
+        except (OSError, ConfigError) as err:
             sock.close()
             raise DriverError(f"MAVLink endpoint {self.spec}: {err}") from err
         self._sock = sock
+
+    def _heard(self, addr: tuple[str, int], now: float) -> bool:
+        if self._fixed is not None:
+            return addr == self._fixed
+        for peer, last in list(self.peers.items()):
+            if now - last > self.peer_timeout_s:
+                del self.peers[peer]
+        if addr not in self.peers and len(self.peers) >= self.max_peers:
+            return False
+        self.peers[addr] = now
+        return True
 
     @property
     def address(self) -> tuple[str, int]:
@@ -139,13 +165,14 @@ class UdpEndpoint(Endpoint):
                 self.dropped["socket_error"] += 1
                 log.debug("MAVLink receive on %s: %s", self.spec, err)
                 continue
-            if addr not in self.peers:
-                self.peers.append(addr)
+            if not self._heard(addr, time.monotonic()):
+                self.dropped["foreign_sender" if self._fixed is not None else "too_many_peers"] += 1
+                continue
             out.append((addr, data))
         return out
 
     def _write(self, data: bytes, exclude_peer: Any) -> None:
-        for peer in self.peers:
+        for peer in list(self.peers):
             if peer == exclude_peer:
                 continue
             try:
@@ -290,12 +317,12 @@ class SerialEndpoint(Endpoint):
         self._port.close()
 
 
-def open_endpoint(spec: str) -> Endpoint:
+def open_endpoint(spec: str, *, max_peers: int = 8) -> Endpoint:
     """An endpoint from a pymavlink-style connection string."""
     kind, sep, rest = spec.partition(":")
     if kind in ("udpin", "udpout", "udp"):
         host, port = parse_host_port(rest, f"MAVLink endpoint {spec!r}")
-        return UdpEndpoint(spec, listen=kind != "udpout", host=host, port=port)
+        return UdpEndpoint(spec, listen=kind != "udpout", host=host, port=port, max_peers=max_peers)
     if kind == "tcpin":
         host, port = parse_host_port(rest, f"MAVLink endpoint {spec!r}")
         return TcpServerEndpoint(spec, host=host, port=port)

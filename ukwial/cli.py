@@ -77,7 +77,15 @@ def _cmd_autopilot(args: argparse.Namespace) -> int:
 
     config = AutopilotConfig.load(args.config) if args.config else AutopilotConfig()
     track = list(Scenario.load(args.track_from).track.points) if args.track_from else None
-    config = with_overrides(config, mavlink=args.mavlink or None, dvl=args.dvl, track=track, sonar=args.sonar)
+    config = with_overrides(
+        config,
+        mavlink=args.mavlink or None,
+        forward=args.forward,
+        signing_key=args.signing_key,
+        dvl=args.dvl,
+        track=track,
+        sonar=args.sonar,
+    )
     can = CanSpec.parse(args.can) if args.can else None
     state = Path(args.state_dir) if args.state_dir else None
     app = build_autopilot(config, can, state_dir=state, track_forced=track is not None)
@@ -186,10 +194,13 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         run_cycle_bench(Path(args.out))
         return 0
     if args.what == "mavlink":
-        from ukwial.lab.bench import run_mavlink_bench
+        from ukwial.lab.bench import run_mavlink_bench, run_mavlink_bench_signing
 
         rates = tuple(float(r) for r in args.rates.split(","))
-        run_mavlink_bench(Path(args.out), rates_hz=rates, seconds=args.seconds)
+        if args.signing:
+            run_mavlink_bench_signing(Path(args.out), rates_hz=rates, seconds=args.seconds)
+        else:
+            run_mavlink_bench(Path(args.out), rates_hz=rates, seconds=args.seconds)
         return 0
     raise UkwialError(f"unknown benchmark {args.what}")
 
@@ -224,6 +235,10 @@ def parser() -> argparse.ArgumentParser:
     a.add_argument("--config", help="autopilot TOML (default: built-in defaults)")
     a.add_argument("--can", help="INTERFACE:CHANNEL, overrides the config")
     a.add_argument("--mavlink", action="append", help="MAVLink endpoint (udpin:HOST:PORT, udpout:HOST:PORT)")
+    a.add_argument(
+        "--forward", action="append", help="a --mavlink endpoint that forwards messages for other systems"
+    )
+    a.add_argument("--signing-key", help="MAVLink 2 signing key file (32 raw bytes or 64 hex digits)")
     a.add_argument("--dvl", help="HOST:PORT of the DVL, overrides the config")
     a.add_argument("--sonar", help="HOST:PORT of the Ping360-protocol sonar, overrides the config")
     a.add_argument(
@@ -291,6 +306,7 @@ def parser() -> argparse.ArgumentParser:
         "--rates", default="0,1000,4000,8000,16000,32000", help="mavlink: offered msg/s, comma-separated"
     )
     b.add_argument("--seconds", type=float, default=6.0, help="mavlink: wall seconds per offered rate")
+    b.add_argument("--signing", action="store_true", help="mavlink: signing off and on, side by side")
     b.set_defaults(func=_cmd_bench)
     return p
 

@@ -43,6 +43,7 @@ class InProcessLoop:
     scenario: Scenario
     config: AutopilotConfig
     mavlink: list[str] = field(default_factory=list)  # endpoints, e.g. for a ground station in a test
+    forward: list[str] = field(default_factory=list)  # those of them that forward
     state_dir: Path | None = None  # persistent state; a temporary directory when None
     find_escs: bool = True  # wait (on the wall clock, the simulation held) for the ESC nodes
     runner: SitlRunner = field(init=False)
@@ -61,6 +62,7 @@ class InProcessLoop:
         cfg = with_overrides(
             self.config,
             mavlink=list(self.mavlink),
+            forward=list(self.forward),
             dvl=f"127.0.0.1:{self.runner.dvl.port}",
             track=list(self.scenario.track.points),
             sonar=f"127.0.0.1:{self.runner.sonar.port}" if self.runner.sonar is not None else None,

@@ -1,7 +1,9 @@
 """A MAVLink load generator for ``ukwial bench mavlink``: sends PARAM_REQUEST_READ at a fixed rate to
 ``udpin:127.0.0.1:PORT`` and counts the PARAM_VALUE answers (one per request handled). Loopback only.
 
-    python -m ukwial.flood PORT RATE_HZ SECONDS
+    python -m ukwial.flood PORT RATE_HZ SECONDS [KEY_HEX]
+
+With KEY_HEX, every request is signed (MAVLink 2 signing), as a signing ground station.
 """
 
 from __future__ import annotations
@@ -15,8 +17,8 @@ from drivers import strict_json
 from ukwial.gcs import GroundStation
 
 
-def flood(port: int, rate_hz: float, seconds: float) -> dict[str, float]:
-    gcs = GroundStation(port)
+def flood(port: int, rate_hz: float, seconds: float, key: bytes | None = None) -> dict[str, float]:
+    gcs = GroundStation(port, signing_key=key)
     try:
         gcs.connect(30.0)
         gcs.seen.clear()
@@ -42,4 +44,5 @@ def flood(port: int, rate_hz: float, seconds: float) -> dict[str, float]:
 
 
 if __name__ == "__main__":
-    print(strict_json.dumps(flood(int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3]))))
+    key = bytes.fromhex(sys.argv[4]) if len(sys.argv) > 4 else None
+    print(strict_json.dumps(flood(int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3]), key)))

@@ -23,6 +23,7 @@ class GroundStation:
     sock: socket.socket = field(init=False)
     mav: mavlink.MAVLink = field(init=False)
     seen: list[Any] = field(default_factory=list)
+    signing_key: bytes | None = None  # sign what we send (MAVLink 2), as a signing ground station
     _cursor: int = 0
 
     def __post_init__(self) -> None:
@@ -30,6 +31,11 @@ class GroundStation:
         self.sock.bind(("127.0.0.1", 0))
         self.sock.setblocking(False)
         self.mav = mavlink.MAVLink(None, srcSystem=self.system_id, srcComponent=self.component_id)
+        if self.signing_key is not None:
+            sig = self.mav.signing
+            sig.secret_key, sig.sign_outgoing, sig.link_id = self.signing_key, True, 1
+            sig.timestamp = int((time.time() - 1420070400) * 100_000)
+            sig.allow_unsigned_callback = lambda _mav, _msg_id: True  # read everything; judge nothing
 
     def send(self, msg: mavlink.MAVLink_message) -> None:
         self.sock.sendto(msg.pack(self.mav), (self.host, self.port))

@@ -15,6 +15,7 @@ from drivers.canbus import DroneCANPort, open_bus
 from drivers.config import CanSpec, parse_host_port
 from drivers.dvl import DvlClient
 from drivers.mavlink_port import open_endpoint
+from drivers.mavlink_signing import Signing, load_key
 from drivers.ping360 import Ping360Client
 from drivers.tlog import JsonLinesWriter, TlogWriter
 from sitl.devices import DvlServer
@@ -63,12 +64,21 @@ def build_autopilot(
     host, port = parse_host_port(config.dvl.address, "dvl.address")
     state = Path(os.path.expanduser(config.storage.state_dir)) if state_dir is None else state_dir
     state.mkdir(parents=True, exist_ok=True)
-    endpoints = [open_endpoint(e) for e in config.mavlink.endpoints]
+    endpoints = [open_endpoint(e, max_peers=config.mavlink.max_peers) for e in config.mavlink.endpoints]
     m = config.mavlink
     tlog = (
         TlogWriter(state / "logs" / "ukwial.tlog", int(m.tlog_max_mb * 1e6), m.tlog_keep) if m.tlog else None
     )
-    router = Router(endpoints, config.vehicle.system_id, config.vehicle.component_id, tlog)
+    key = load_key(os.path.expanduser(m.signing_key)) if m.signing_key else None
+    signing = Signing(key, store=state / "signing_timestamp")
+    router = Router(
+        endpoints,
+        config.vehicle.system_id,
+        config.vehicle.component_id,
+        tlog,
+        signing=signing,
+        forwarding=frozenset(m.forward),
+    )
     port_can = DroneCANPort(open_bus(can), config.vehicle.node_id)
     sonar = None
     if config.sonar.enabled:
@@ -97,12 +107,21 @@ def with_overrides(
     config: AutopilotConfig,
     *,
     mavlink: list[str] | None = None,
+    forward: list[str] | None = None,
+    signing_key: str | None = None,
     dvl: str | None = None,
     track: list[tuple[float, float]] | None = None,
     sonar: str | None = None,
 ) -> AutopilotConfig:
     if mavlink is not None:
-        config = dataclasses.replace(config, mavlink=dataclasses.replace(config.mavlink, endpoints=mavlink))
+        # Endpoints named on the command line forward between themselves only when asked to.
+        config = dataclasses.replace(
+            config, mavlink=dataclasses.replace(config.mavlink, endpoints=mavlink, forward=forward or [])
+        )
+    if signing_key is not None:
+        config = dataclasses.replace(
+            config, mavlink=dataclasses.replace(config.mavlink, signing_key=signing_key)
+        )
     if dvl is not None:
         parse_host_port(dvl, "--dvl")
         config = dataclasses.replace(config, dvl=dataclasses.replace(config.dvl, address=dvl))

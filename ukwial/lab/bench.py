@@ -164,7 +164,26 @@ def run_loop_bench(out: Path, *, can: str | None, duration_s: float) -> dict[str
     return result
 
 
-def run_mavlink_bench(out: Path, *, rates_hz: tuple[float, ...], seconds: float) -> dict[str, Any]:
+def run_mavlink_bench_signing(out: Path, *, rates_hz: tuple[float, ...], seconds: float) -> dict[str, Any]:
+    """The MAVLink bench with signing off, then on (the flood signs), side by side in one run."""
+    off = run_mavlink_bench(out / "signing_off", rates_hz=rates_hz, seconds=seconds)
+    on = run_mavlink_bench(out / "signing_on", rates_hz=rates_hz, seconds=seconds, signing_key=os.urandom(32))
+    print(
+        f"{'offered':>8} | {'answered off':>12} {'control off':>11} | {'answered on':>11} {'control on':>10}"
+    )
+    for a, b in zip(off["rows"], on["rows"], strict=True):
+        print(
+            f"{a['offered_hz']:>8.0f} | {a['answered_hz']:>12.1f} {a['control_hz']:>11.1f} | "
+            f"{b['answered_hz']:>11.1f} {b['control_hz']:>10.1f}"
+        )
+    result = {"signing_off": off, "signing_on": on}
+    (out / "mavlink_signing.json").write_text(strict_json.dumps(result, indent=2) + "\n")
+    return result
+
+
+def run_mavlink_bench(
+    out: Path, *, rates_hz: tuple[float, ...], seconds: float, signing_key: bytes | None = None
+) -> dict[str, Any]:
     """MAVLink messages per second handled while the control loop keeps its rate.
 
     Real-time clock: the SITL steps on the wall clock in a thread (python-can ``virtual`` bus, DVL on
@@ -186,15 +205,20 @@ def run_mavlink_bench(out: Path, *, rates_hz: tuple[float, ...], seconds: float)
     can = CanSpec("virtual", f"ukwial-bench-{os.getpid()}")
     runner = build_sitl(scenario, can, dvl_port=0)
     port = free_port()
-    config = with_overrides(
-        AutopilotConfig(),
-        mavlink=[f"udpin:127.0.0.1:{port}"],
-        dvl=f"127.0.0.1:{runner.dvl.port}",
-        track=list(scenario.track.points),
-    )
     rows = []
     stop = threading.Event()
     with tempfile.TemporaryDirectory() as tmp:
+        key_path = ""
+        if signing_key is not None:
+            key_path = str(Path(tmp) / "key")
+            Path(key_path).write_text(signing_key.hex())
+        config = with_overrides(
+            AutopilotConfig(),
+            mavlink=[f"udpin:127.0.0.1:{port}"],
+            signing_key=key_path or None,
+            dvl=f"127.0.0.1:{runner.dvl.port}",
+            track=list(scenario.track.points),
+        )
         app = build_autopilot(config, can, state_dir=Path(tmp), track_forced=True)
         stamps: list[float] = []
         app.on_cycle = lambda _c: stamps.append(time.monotonic())
@@ -208,7 +232,8 @@ def run_mavlink_bench(out: Path, *, rates_hz: tuple[float, ...], seconds: float)
                 app.core.handle(msg, 0.0)
             for rate in rates_hz:
                 proc = subprocess.Popen(
-                    [sys.executable, "-m", "ukwial.flood", str(port), str(rate), str(seconds)],
+                    [sys.executable, "-m", "ukwial.flood", str(port), str(rate), str(seconds)]
+                    + ([signing_key.hex()] if signing_key is not None else []),
                     stdout=subprocess.PIPE,
                     text=True,
                 )
