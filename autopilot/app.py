@@ -87,7 +87,6 @@ class AutopilotApp:
     longest_cycle_ms: float = 0.0  # of the control cycle's compute, since start (logged at close)
     _planner: PlanWorker | None = None
     bus: BusNode = field(init=False)
-    _bus_checked_s: float = 0.0
 
     def __post_init__(self) -> None:
         self._defaults = self.config
@@ -183,15 +182,12 @@ class AutopilotApp:
         return ran
 
     def _check_bus(self) -> None:
-        """The thruster map gates arming; NodeStatus says how we are; a lost ESC is announced."""
-        now = time.monotonic()
-        if now - self._bus_checked_s < 0.2:
-            return
-        self._bus_checked_s = now
+        """NodeStatus says how we are; a lost ESC is announced."""
         ahrs_ok = not self._failsafe_active and self.navigator.solution() is not None
-        for problem in self.bus.update(ahrs_ok=ahrs_ok, control_ok=not self._fault_active):
-            if self.core.armed or now - self._boot_wall_s > self.config.can.esc_discovery_s:
-                self.core.announce(problem, mavlink.MAV_SEVERITY_WARNING)
+        for problem in self.bus.update(
+            ahrs_ok=ahrs_ok, control_ok=not self._fault_active, armed=self.core.armed
+        ):
+            self.core.announce(problem, mavlink.MAV_SEVERITY_WARNING)
 
     def _account_load(self, busy_s: float) -> None:
         self._busy_s += busy_s
@@ -272,8 +268,14 @@ class AutopilotApp:
     def _handle_mavlink(self) -> None:
         now_vehicle = self.navigator.stamp_s or 0.0
         now = time.monotonic()
+        commanders = self.config.mavlink.commanders()
         for msg, channel in self.router.poll():
             kind = msg.get_type()
+            if (refused := commanders.refuse(msg)) is not None:
+                self._reject("not_a_commander")
+                for ack in refused:
+                    self.router.send(ack, to=channel)
+                continue
             try:
                 if kind.startswith("MISSION_"):
                     for reply, peer in self.missions.handle(msg, channel, now):
@@ -287,6 +289,10 @@ class AutopilotApp:
                 elif kind in ("COMMAND_LONG", "COMMAND_INT") and int(msg.command) in LINK_COMMANDS:
                     for reply in link_command(msg, self.streams, self._build):
                         self.router.send(reply, to=channel)
+                elif kind == "SETUP_SIGNING":
+                    # The key comes from a file on the vehicle only: never from the link it protects.
+                    self._reject("setup_signing")
+                    self.core.announce("SETUP_SIGNING refused", mavlink.MAV_SEVERITY_WARNING)
                 elif kind == "REQUEST_DATA_STREAM":
                     data_stream(msg, self.streams, self.config.vehicle.system_id)
                 else:
@@ -356,6 +362,7 @@ class AutopilotApp:
             mission_current=self.missions.current_message,
             health=self._health,
             load_fraction=self._load,
+            signing=self.router.signing,
         )
         return telemetry.build(name, snapshot)
 

@@ -66,6 +66,7 @@ class BusNode:
     problems: list[str] = field(default_factory=list)
     restarts: int = 0
     _started_s: float = field(default_factory=time.monotonic)
+    _checked_s: float = 0.0
 
     def __post_init__(self) -> None:
         node = self.port.node
@@ -105,8 +106,13 @@ class BusNode:
         more = f" (+{len(problems) - 1})" if len(problems) > 1 else ""
         return result, f"Arm: {problems[0]}{more}"
 
-    def update(self, *, ahrs_ok: bool, control_ok: bool) -> list[str]:
-        """Set NodeStatus health and mode; returns the ESC problems that are new since the last call."""
+    def update(self, *, ahrs_ok: bool, control_ok: bool, armed: bool) -> list[str]:
+        """Set NodeStatus health and mode (at most 5 times a second); returns the ESC problems new
+        since the last call that are worth announcing (armed, or after the discovery window)."""
+        now = time.monotonic()
+        if now - self._checked_s < 0.2:
+            return []
+        self._checked_s = now
         node = self.port.node
         problems = self.check()
         new = [p for p in problems if p not in self.problems]
@@ -119,7 +125,7 @@ class BusNode:
             node.health = HEALTH_OK
         if node.mode == MODE_INITIALIZATION and ahrs_ok and not problems:
             node.mode = MODE_OPERATIONAL
-        return new
+        return new if armed or now - self._started_s > self.config.esc_discovery_s else []
 
     def serve_restart(self, armed: Callable[[], bool]) -> None:
         """RestartNode restarts this node (uptime, mode, discovery), never while armed."""

@@ -9,6 +9,7 @@ from pathlib import Path
 from autopilot.avoidance.params import AvoidanceParams
 from autopilot.control import ControlParams
 from autopilot.guidance import GuidanceParams
+from autopilot.link_policy import Commanders, parse_component
 from autopilot.sonar_schedule import SCHEDULES, SweepSchedule, schedule
 from autopilot.sonar_steering import DEFAULT_STEERING, STEERING
 from autopilot.vehicle import CoreParams, FailsafeParams
@@ -82,9 +83,33 @@ class MavlinkSection:
     tlog: bool = True
     tlog_max_mb: float = 64.0
     tlog_keep: int = 5
+    # MAVLink 2 signing: a file with the 32-byte key (raw, or 64 hex digits); empty: signing off.
+    signing_key: str = ""
+    # Endpoints (as in ``endpoints``) between which messages for other systems are forwarded.
+    forward: list[str] = field(default_factory=list)
+    # Who may command (ArduPilot's MAV_GCS_SYSID, and _HI for a range; 0: no range) and trusted SYS:COMP.
+    gcs_system_id: int = 255
+    gcs_system_id_hi: int = 0
+    trusted: list[str] = field(default_factory=list)
+    max_peers: int = 8  # per udpin endpoint; a silent peer is forgotten after 30 s
+
+    def commanders(self) -> Commanders:
+        hi = max(self.gcs_system_id, self.gcs_system_id_hi)
+        return Commanders(self.gcs_system_id, hi, frozenset(parse_component(t) for t in self.trusted))
 
     def validate(self) -> None:
         from autopilot.link import DEFAULT_RATES_HZ
+
+        if not 1 <= self.gcs_system_id <= 255 or not 0 <= self.gcs_system_id_hi <= 255:
+            raise ValueError("gcs_system_id is 1-255 (gcs_system_id_hi 0-255)")
+        if not 1 <= self.max_peers <= 64:
+            raise ValueError("max_peers is 1-64")
+        for t in self.trusted:
+            parse_component(t)
+
+        for spec in self.forward:
+            if spec not in self.endpoints:
+                raise ValueError(f"forward: {spec!r} is not one of the endpoints")
 
         for name, rate in self.rates_hz.items():
             if name not in DEFAULT_RATES_HZ:

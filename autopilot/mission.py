@@ -4,8 +4,7 @@ Follows the protocol as specified (mavlink.io, "Mission Protocol"): the vehicle 
 MISSION_REQUEST_INT, re-requesting after a timeout up to a retry limit, and ends it with MISSION_ACK.
 As in ArduPilot, item 0 is the home position and items 1..N are the mission; NAV_WAYPOINT items form
 the preset track. Global coordinates map to the local NED frame through the configured origin
-(flat-earth, adequate over the few kilometres a survey covers). The mission persists in QGC WPL 110,
-the plain-text format MAVProxy and QGroundControl read and write.
+(flat-earth, adequate over the few kilometres a survey covers). The mission persists in QGC WPL 110.
 """
 
 from __future__ import annotations
@@ -262,6 +261,9 @@ class Transfer:
     deadline_s: float = 0.0
     retries: int = 0
 
+    def owned_by(self, m: Any, peer: Any) -> bool:
+        return (peer, m.get_srcSystem(), m.get_srcComponent()) == (self.peer, self.system, self.component)
+
 
 @dataclass
 class MissionServer:
@@ -298,6 +300,9 @@ class MissionServer:
                 )
             ]
         if kind == "MISSION_COUNT":
+            tr = self.upload
+            if tr is not None and not tr.owned_by(m, peer):  # one at a time, until done or timed out
+                return [(self._ack(m, mavlink.MAV_MISSION_DENIED), peer)]
             count = int(m.count)
             if count > MAX_ITEMS:
                 return [(self._ack(m, mavlink.MAV_MISSION_NO_SPACE), peer)]
@@ -310,7 +315,7 @@ class MissionServer:
             return [(self._request(self.upload), peer)]
         if kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
             tr = self.upload
-            if tr is None or peer != tr.peer:
+            if tr is None or not tr.owned_by(m, peer):
                 return [(self._ack(m, mavlink.MAV_MISSION_DENIED), peer)] if tr is not None else []
             if kind == "MISSION_ITEM":
                 return [(self._ack(m, mavlink.MAV_MISSION_UNSUPPORTED), peer)]  # float items: use *_INT

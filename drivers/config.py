@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import socket
 import tomllib
 import types
 import typing
@@ -140,3 +141,16 @@ def parse_host_port(text: str, where: str) -> tuple[str, int]:
     if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
         raise ConfigError(f"{where}: expected HOST:PORT, got {text!r}")
     return host, int(port)
+
+
+def local_address_for(host: str, port: int) -> str:
+    """The local address the kernel would send to ``host`` from (127.0.0.1 for a loopback peer):
+    where a socket that talks to that peer only should bind, instead of every interface."""
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        probe.connect((host, port))  # UDP: no packet is sent, the route is looked up
+        return str(probe.getsockname()[0])
+    except OSError as err:
+        raise ConfigError(f"no route to {host}:{port}: {err}") from err
+    finally:
+        probe.close()

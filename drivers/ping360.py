@@ -25,6 +25,8 @@ import numpy as np
 from brping import definitions
 from brping.pingmessage import PingMessage, PingParser
 
+from drivers.config import local_address_for
+
 log = logging.getLogger(__name__)
 
 TICK_S = 25e-9
@@ -107,6 +109,7 @@ class Ping360Client:
     rejected: Counter[str] = field(default_factory=Counter)
     pings: int = 0
     _sock: socket.socket = field(init=False)
+    _peer: tuple[str, int] = field(init=False)
     _parser: PingParser = field(default_factory=PingParser)
     _angles: list[int] = field(init=False)
     _index: int = 0
@@ -123,6 +126,9 @@ class Ping360Client:
     def __post_init__(self) -> None:
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.setblocking(False)
+        # Bound where the route to the sonar leaves (loopback for a local one), not on every interface.
+        self._sock.bind((local_address_for(self.host, self.port), 0))
+        self._peer = (socket.gethostbyname(self.host), self.port)
         self._angles = self.profile.angles()
 
     def poll(self, wall_s: float, pose: Pose | None) -> tuple[list[Ping], bool]:
@@ -131,12 +137,15 @@ class Ping360Client:
         swept = False
         while True:
             try:
-                data = self._sock.recv(65535)
+                data, addr = self._sock.recvfrom(65535)
             except BlockingIOError:
                 break
             except OSError:
                 self.rejected["socket_error"] += 1
                 break
+            if addr != self._peer:
+                self.rejected["foreign_sender"] += 1  # only the configured sonar may give echoes
+                continue
             for b in data:
                 state = self._parser.parse_byte(b)
                 if state == PingParser.NEW_MESSAGE:

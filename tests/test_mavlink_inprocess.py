@@ -32,7 +32,7 @@ ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 class Session:
     """An in-process loop plus a ground station; ``until`` runs the loop while waiting for a message."""
 
-    def __init__(self, tmp_path: Path, points=(), extra_endpoints=()) -> None:
+    def __init__(self, tmp_path: Path, points=(), extra_endpoints=(), forward=False) -> None:
         self.port = free_port()
         scenario = Scenario(
             name="t", track=TrackSpec(points=list(points)), sim=SimSpec(duration_s=600, seed=5)
@@ -41,6 +41,7 @@ class Session:
             scenario,
             AutopilotConfig(),
             mavlink=[f"udpin:127.0.0.1:{self.port}", *extra_endpoints],
+            forward=[f"udpin:127.0.0.1:{self.port}", *extra_endpoints] if forward else [],
             state_dir=tmp_path,
         )
         self.gcs = GroundStation(self.port)
@@ -243,7 +244,7 @@ def test_mission_upload_auto_and_items_reached_in_order(tmp_path):
 
 def test_routing_between_endpoints(tmp_path):
     companion_port = free_port()
-    s = Session(tmp_path, extra_endpoints=[f"udpin:127.0.0.1:{companion_port}"])
+    s = Session(tmp_path, extra_endpoints=[f"udpin:127.0.0.1:{companion_port}"], forward=True)
     companion = GroundStation(companion_port, system_id=1, component_id=191)
     try:
         s.connect()
@@ -413,3 +414,23 @@ def test_avoidance_parameters(tmp_path):
         assert s2.loop.app.core.params.avoidance.passing == "fastest"
     finally:
         s2.close()
+
+
+def test_arm_from_another_system_id_is_refused(tmp_path):
+    s = Session(tmp_path)
+    stranger = GroundStation(s.port, system_id=213)
+    try:
+        s.connect()
+        stranger.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
+        stranger.send(
+            mavlink.MAVLink_command_long_message(
+                1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0
+            )
+        )
+        ack = stranger.wait_for("COMMAND_ACK", 5.0, poke=lambda: s.run(0.1))
+        assert ack.result == mavlink.MAV_RESULT_DENIED
+        assert not s.loop.app.core.armed and s.loop.app.rejected["not_a_commander"] == 1
+        assert s.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == ACCEPTED  # the GCS may
+    finally:
+        stranger.close()
+        s.close()
