@@ -29,8 +29,9 @@ from drivers.errors import DriverError
 log = logging.getLogger(__name__)
 # dronecan announces at import that its serial (SLCAN) driver is unavailable; we never use it.
 logging.getLogger("dronecan.driver.slcan").setLevel(logging.WARNING)
-# dronecan logs every handler it adds at INFO.
+# dronecan logs every handler it adds, and its NodeMonitor every node info, at INFO.
 logging.getLogger("dronecan.node").setLevel(logging.WARNING)
+logging.getLogger("dronecan.app.node_monitor").setLevel(logging.WARNING)
 
 # DroneCAN priorities: lower is more urgent.
 PRIORITY_HIGH = 8

@@ -1,0 +1,82 @@
+"""MAVLink 2 signing end to end over vcan0 and UDP on 127.0.0.1: `ukwial autopilot --signing-key`
+beside `ukwial sitl`. A ground station without the key uploads, arms and sets AUTO: nothing happens.
+With the key (pymavlink signing), the same steps upload the mission, arm and fly it."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from autopilot.mission import Origin, track_items
+from autopilot.modes import Mode
+from sitl.scenario import Scenario
+from ukwial.gcs import GroundStation, upload_mission
+from ukwial.stack import ROOT, Stack
+
+SHORT = ROOT / "sitl" / "scenarios" / "short.toml"
+KEY = bytes(range(200, 232))
+
+
+def test_signed_ground_station_flies_unsigned_does_nothing(vcan0, tmp_path):
+    key_file = tmp_path / "mavlink.key"
+    key_file.write_text(KEY.hex() + "\n")
+    config = tmp_path / "vehicle.toml"
+    text = (ROOT / "deploy" / "vehicle.toml").read_text()
+    config.write_text(text.replace('signing_key = ""', f'signing_key = "{key_file}"', 1))
+    stack = Stack(vcan0, tmp_path / "stack", True, SHORT, config=config, track_from_scenario=False)
+    points = list(Scenario.load(SHORT).track.points)
+    items = [i.to_message(1, 1) for i in track_items(points, Origin(54.52, 18.60))]
+    signed = None
+    try:
+        unsigned = stack.start()  # it hears the vehicle (telemetry is signed, not secret)
+        stack.wait_sim_time(3.0, 60)
+        with pytest.raises(TimeoutError):
+            upload_mission(unsigned, items, timeout_s=5.0)
+        unsigned.send(
+            mavlink.MAVLink_command_long_message(
+                1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0
+            )
+        )
+        unsigned.send(
+            mavlink.MAVLink_command_long_message(
+                1,
+                1,
+                mavlink.MAV_CMD_DO_SET_MODE,
+                0,
+                mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                Mode.AUTO,
+                0,
+                0,
+                0,
+                0,
+                0,
+            )
+        )
+        time.sleep(3.0)
+        unsigned.drain()
+        assert not [m for m in unsigned.seen if m.get_type() in ("COMMAND_ACK", "MISSION_REQUEST_INT")]
+        hb = unsigned.wait_for("HEARTBEAT", 5.0, since=len(unsigned.seen))
+        assert not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED and hb.custom_mode == Mode.MANUAL
+        assert hb.get_msgbuf()[2] & mavlink.MAVLINK_IFLAG_SIGNED
+
+        signed = GroundStation(stack.mav_port, component_id=191, signing_key=KEY)
+        signed.connect()
+        assert upload_mission(signed, items) == mavlink.MAV_MISSION_ACCEPTED
+        assert signed.arm().result == mavlink.MAV_RESULT_ACCEPTED
+        ack = signed.command(
+            mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, Mode.AUTO
+        )
+        assert ack.result == mavlink.MAV_RESULT_ACCEPTED and ack.get_signed()
+        signed.wait_for("STATUSTEXT", 400, lambda m: "Track complete" in m.text)
+        reached = sorted({m.seq for m in signed.seen if m.get_type() == "MISSION_ITEM_REACHED"})
+        assert reached == list(range(1, len(items)))
+        counters = {m.name: m.value for m in signed.seen if m.get_type() == "NAMED_VALUE_INT"}
+        print(f"signing counters seen by the GCS: {counters}")
+        assert counters["SIG_ON"] == 1 and counters["SIG_REJ"] >= 3
+    finally:
+        if signed is not None:
+            signed.close()
+        stack.stop()
+        print(stack.logs())
