@@ -1,6 +1,7 @@
 """DroneCAN as a stock tool sees it over vcan0: dronecan's NodeMonitor on its own SocketCAN driver
 beside `ukwial sitl` and `ukwial autopilot`; ESC ids from the autopilot's allocator, the same after a
-restart of the whole stack; arming refused when an ESC's index does not match the layout."""
+restart of the whole stack (the box track flown on them); arming refused when an ESC's index does
+not match the layout."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from autopilot.modes import Mode
 from ukwial.stack import ROOT, Stack
 
+BOX = ROOT / "sitl" / "scenarios" / "box.toml"
 SHORT = ROOT / "sitl" / "scenarios" / "short.toml"
 ESC = "io.ukwial.sitl.esc"
 
@@ -97,8 +99,8 @@ def test_node_monitor_sees_every_node_with_info_and_health(stack_factory, tmp_pa
         tool.close()
 
 
-def test_escs_allocated_dynamically_same_ids_after_restart_and_fly_the_track(vcan0, tmp_path):
-    scenario = scenario_with(SHORT, tmp_path / "short_dna.toml", "dynamic_node_id = true")
+def test_escs_allocated_dynamically_same_ids_after_restart_and_fly_the_box(vcan0, tmp_path):
+    scenario = scenario_with(BOX, tmp_path / "box_dna.toml", "dynamic_node_id = true")
     workdir = tmp_path / "stack"
     allocated = []
     for run in range(2):

@@ -1,6 +1,7 @@
 """MAVLink 2 signing end to end over vcan0 and UDP on 127.0.0.1: `ukwial autopilot --signing-key`
-beside `ukwial sitl`. A ground station without the key uploads, arms and sets AUTO: nothing happens.
-With the key (pymavlink signing), the same steps upload the mission, arm and fly it."""
+beside `ukwial sitl`. A ground station without the key uploads, arms and sets AUTO: nothing happens;
+nor for a wrong key, MAVLink 1, an id outside the dialect, or a replay. With the key (pymavlink
+signing), the same steps upload the mission, arm and fly it."""
 
 from __future__ import annotations
 
@@ -61,8 +62,44 @@ def test_signed_ground_station_flies_unsigned_does_nothing(vcan0, tmp_path):
         assert not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED and hb.custom_mode == Mode.MANUAL
         assert hb.get_msgbuf()[2] & mavlink.MAVLINK_IFLAG_SIGNED
 
+        # On the wire too: a wrong key (A3), MAVLink 1 (A4), an id outside the dialect (A8).
+        wrong = GroundStation(stack.mav_port, component_id=192, signing_key=bytes(32))
+        wrong.send(
+            mavlink.MAVLink_command_long_message(
+                1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0
+            )
+        )
+        v1 = mavlink.MAVLink(None, srcSystem=255, srcComponent=193)
+        arm1 = mavlink.MAVLink_command_long_message(
+            1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0
+        )
+        unsigned.send_bytes(arm1.pack(v1, force_mavlink1=True))
+        unknown = bytearray(arm1.pack(mavlink.MAVLink(None, srcSystem=255, srcComponent=193)))
+        unknown[7:10] = (60000).to_bytes(3, "little")
+        unsigned.send_bytes(bytes(unknown))
+        time.sleep(2.0)
+        wrong.drain()
+        assert not [m for m in wrong.seen if m.get_type() == "COMMAND_ACK"]
+        wrong.close()
+
         signed = GroundStation(stack.mav_port, component_id=191, signing_key=KEY)
         signed.connect()
+        # A replay (A2): the same signed bytes twice are answered once.
+        speed = mavlink.MAVLink_command_long_message(
+            1, 1, mavlink.MAV_CMD_DO_CHANGE_SPEED, 0, 1, 0.8, -1, 0, 0, 0, 0
+        )
+        packet = speed.pack(signed.mav)
+        signed.send_bytes(packet)
+        signed.wait_for("COMMAND_ACK", 5.0, lambda m: m.command == mavlink.MAV_CMD_DO_CHANGE_SPEED)
+        signed.send_bytes(packet)
+        time.sleep(2.0)
+        signed.drain()
+        acks = [
+            m
+            for m in signed.seen
+            if m.get_type() == "COMMAND_ACK" and m.command == mavlink.MAV_CMD_DO_CHANGE_SPEED
+        ]
+        assert len(acks) == 1
         assert upload_mission(signed, items) == mavlink.MAV_MISSION_ACCEPTED
         assert signed.arm().result == mavlink.MAV_RESULT_ACCEPTED
         ack = signed.command(
@@ -74,7 +111,7 @@ def test_signed_ground_station_flies_unsigned_does_nothing(vcan0, tmp_path):
         assert reached == list(range(1, len(items)))
         counters = {m.name: m.value for m in signed.seen if m.get_type() == "NAMED_VALUE_INT"}
         print(f"signing counters seen by the GCS: {counters}")
-        assert counters["SIG_ON"] == 1 and counters["SIG_REJ"] >= 3
+        assert counters["SIG_ON"] == 1 and counters["SIG_REJ"] >= 6 and counters["SIG_BAD"] >= 1
     finally:
         if signed is not None:
             signed.close()
