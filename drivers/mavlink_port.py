@@ -13,12 +13,14 @@ can forward to the other peers without echoing back.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import os
 import socket
+import sys
 import time
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -28,6 +30,8 @@ from drivers.config import local_address_for, parse_host_port
 from drivers.errors import ConfigError, DriverError
 
 log = logging.getLogger(__name__)
+
+SO_RXQ_OVFL = getattr(socket, "SO_RXQ_OVFL", 40)  # Linux: the kernel's drop count per datagram
 
 
 def make_codec(system_id: int, component_id: int) -> mavlink.MAVLink:
@@ -119,9 +123,12 @@ class UdpEndpoint(Endpoint):
     port: int = 14550
     max_peers: int = 8
     peer_timeout_s: float = 30.0
+    max_datagrams: int = 500  # a poll's input queue: beyond it the oldest are dropped (counted)
+    max_drain: int = 4000  # datagrams read per poll at most
     peers: dict[tuple[str, int], float] = field(default_factory=dict)  # address -> last heard
     _sock: socket.socket = field(init=False)
     _fixed: tuple[str, int] | None = None
+    _kernel_drops: int = 0
 
     def __post_init__(self) -> None:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -137,6 +144,9 @@ class UdpEndpoint(Endpoint):
         except (OSError, ConfigError) as err:
             sock.close()
             raise DriverError(f"MAVLink endpoint {self.spec}: {err}") from err
+        # The kernel's count of datagrams its full buffer dropped, read with each datagram.
+        with contextlib.suppress(OSError, AttributeError):
+            sock.setsockopt(socket.SOL_SOCKET, SO_RXQ_OVFL, 1)
         self._sock = sock
 
     def _heard(self, addr: tuple[str, int], now: float) -> bool:
@@ -155,21 +165,33 @@ class UdpEndpoint(Endpoint):
         return self._sock.getsockname()
 
     def _read(self) -> list[tuple[Any, bytes]]:
-        out = []
-        for _ in range(1000):
+        """At most ``max_datagrams`` of the newest; every datagram is either returned or counted."""
+        queue: deque[tuple[Any, bytes]] = deque(maxlen=self.max_datagrams)
+        for _ in range(self.max_drain):
             try:
-                data, addr = self._sock.recvfrom(65535)
+                data, ancillary, _flags, addr = self._sock.recvmsg(65535, socket.CMSG_SPACE(4))
             except (BlockingIOError, InterruptedError):
                 break
             except OSError as err:  # e.g. ECONNREFUSED after a send to a closed peer
                 self.dropped["socket_error"] += 1
                 log.debug("MAVLink receive on %s: %s", self.spec, err)
                 continue
+            self._count_kernel_drops(ancillary)
             if not self._heard(addr, time.monotonic()):
                 self.dropped["foreign_sender" if self._fixed is not None else "too_many_peers"] += 1
                 continue
-            out.append((addr, data))
-        return out
+            if len(queue) == queue.maxlen:
+                self.dropped["input_overflow"] += 1  # the oldest gives way: stale commands age worst
+            queue.append((addr, data))
+        return list(queue)
+
+    def _count_kernel_drops(self, ancillary: list[tuple[int, int, bytes]]) -> None:
+        for level, kind, raw in ancillary:
+            if level == socket.SOL_SOCKET and kind == SO_RXQ_OVFL and len(raw) >= 4:
+                total = int.from_bytes(raw[:4], sys.byteorder)
+                if total > self._kernel_drops:
+                    self.dropped["kernel_overflow"] += total - self._kernel_drops
+                self._kernel_drops = total
 
     def _write(self, data: bytes, exclude_peer: Any) -> None:
         for peer in list(self.peers):

@@ -292,3 +292,40 @@ def test_key_file_formats(tmp_path):
     with pytest.raises(ConfigError):
         load_key(tmp_path / "missing")
     os.chmod(raw, 0o600)
+
+
+def test_b9_flood_of_valid_signed_messages_is_bounded_and_accounted(link):
+    """Ten rounds of 3 000 signed requests at once (far above any ground station's rate), one poll
+    each: a poll returns at most its queue's worth, the newest; every datagram is returned or
+    counted (our queue's overflow, or the kernel's full buffer, whose count Linux hands over with a
+    later datagram); memory stays flat."""
+    ep = link.router.endpoints[0]
+    gcs = codec(comp=195)
+    handled, rss0 = 0, None
+    for round_ in range(10):
+        for i in range(3000):
+            m = mavlink.MAVLink_param_request_read_message(1, 1, b"", i)
+            link.tx.sendto(m.pack(gcs), ("127.0.0.1", link.port))
+        time.sleep(0.02)
+        got = [m for m, _ in link.router.poll()]
+        assert len(got) <= ep.max_datagrams
+        handled += len(got)
+        if ep.dropped["input_overflow"]:
+            assert got[-1].param_index == max(m.param_index for m in got)  # the newest kept
+        rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        rss0 = rss if round_ == 1 else rss0
+    last = mavlink.MAVLink_param_request_read_message(1, 1, b"", 0)
+    handled += len(link.send(last.pack(gcs)))  # it carries the kernel's last drop count
+    counted = ep.dropped["input_overflow"] + ep.dropped["kernel_overflow"]
+    print(f"handled {handled}, drops {dict(ep.dropped)}")
+    assert handled + counted == 30_001
+    assert rss - rss0 < 5 * 1024  # kB, after the first rounds warmed up
+    # Our own queue, smaller than the kernel's buffer: the oldest give way, counted.
+    ep.max_datagrams = 50
+    for i in range(200):
+        link.tx.sendto(
+            mavlink.MAVLink_param_request_read_message(1, 1, b"", i).pack(gcs), ("127.0.0.1", link.port)
+        )
+    time.sleep(0.02)
+    got = [m.param_index for m, _ in link.router.poll()]
+    assert got == list(range(150, 200)) and ep.dropped["input_overflow"] == 150
