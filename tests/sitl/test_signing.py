@@ -1,6 +1,7 @@
 """MAVLink 2 signing end to end over vcan0 and UDP on 127.0.0.1: `ukwial autopilot --signing-key`
 beside `ukwial sitl`. A ground station without the key uploads, arms and sets AUTO: nothing happens;
-nor for a wrong key, MAVLink 1, an id outside the dialect, or a replay. With the key (pymavlink
+nor for a wrong key, MAVLink 1, an id outside the dialect, or a replay; a forged packet with a
+far-future timestamp does not lock the signing GCS out. With the key (pymavlink
 signing), the same steps upload the mission, arm and fly it."""
 
 from __future__ import annotations
@@ -84,6 +85,16 @@ def test_signed_ground_station_flies_unsigned_does_nothing(vcan0, tmp_path):
 
         signed = GroundStation(stack.mav_port, component_id=191, signing_key=KEY)
         signed.connect()
+        # A forged packet on the signing GCS's own stream, stamped 2^48 - 1 (A6): it must not lock
+        # the GCS out, as it does stock pymavlink (tests/test_mavlink_signing.py).
+        forger = GroundStation(stack.mav_port, component_id=191, signing_key=bytes(range(32)))
+        forger.mav.signing.timestamp = 2**48 - 1
+        forger.send(
+            mavlink.MAVLink_command_long_message(
+                1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0
+            )
+        )
+        forger.close()
         # A replay (A2): the same signed bytes twice are answered once.
         speed = mavlink.MAVLink_command_long_message(
             1, 1, mavlink.MAV_CMD_DO_CHANGE_SPEED, 0, 1, 0.8, -1, 0, 0, 0, 0
