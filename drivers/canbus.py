@@ -174,6 +174,17 @@ class CanNode(Node):  # type: ignore[misc]
             self.dropped[reason] += 1
             log.debug("dropped DroneCAN transfer %x: %s", raw_frame.id, err)
 
+    def add_handler(self, dronecan_type: Any, handler: Any, **kwargs: Any) -> Any:
+        """dronecan hands a response sniffer (NodeMonitor's GetNodeInfo) the requests of that type
+        too, where it fails on a missing field each time we are asked; sniffers get responses only."""
+        if kwargs.get("sniff_response"):
+            inner = handler
+
+            def handler(event: Any, **kw: Any) -> Any:
+                return None if event.transfer.request_not_response else inner(event, **kw)
+
+        return super().add_handler(dronecan_type, handler, **kwargs)
+
     def restart_clock(self) -> None:
         """Uptime from zero, as after a reboot (monitors re-read the node info when it goes back)."""
         self.start_time_monotonic = time.monotonic()

@@ -222,3 +222,19 @@ def test_receive_path_counts_what_dronecan_would_raise_on(channel):
     finally:
         rx.close()
         tx.shutdown()
+
+
+def test_a_node_with_a_monitor_answers_node_info_without_a_handler_error(channel, caplog):
+    node = DroneCANPort(bus(channel), 10, node_info("io.ukwial.test.autopilot", stable_unique_id("ap")))
+    monitor = NodeMonitor(node.node)  # its GetNodeInfo sniffer used to be handed our own requests
+    tool = DroneCANPort(bus(channel), 100)
+    answers = []
+    try:
+        tool.node.request(dronecan.uavcan.protocol.GetNodeInfo.Request(), 10, answers.append)
+        pump([node, tool], lambda: len(answers) == 1)
+        assert bytes(answers[0].response.name).decode() == "io.ukwial.test.autopilot"
+        assert not [r for r in caplog.records if r.levelname == "ERROR"], caplog.text
+    finally:
+        monitor.close()
+        node.close()
+        tool.close()
