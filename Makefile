@@ -32,7 +32,7 @@ unit: venv
 	$(BIN)/pytest -q -n 2 -m "not sitl"
 
 sitl-test: venv deb-deps
-	deploy/sitl-tests $(BIN)/pytest -q --durations=10
+	UKWIAL_SITL_SERIAL=1 deploy/sitl-tests $(BIN)/pytest -q --durations=10
 
 test: venv deb-deps lint unit sitl-test
 
