@@ -8,6 +8,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+import pytest
 from dronecan.app.node_monitor import NodeMonitor
 from dronecan.driver.socketcan import SocketCAN
 from dronecan.node import Node
@@ -99,6 +100,7 @@ def test_node_monitor_sees_every_node_with_info_and_health(stack_factory, tmp_pa
         tool.close()
 
 
+@pytest.mark.timeout(600)  # two stack starts and the box track (about 200 s here)
 def test_escs_allocated_dynamically_same_ids_after_restart_and_fly_the_box(vcan0, tmp_path):
     scenario = scenario_with(BOX, tmp_path / "box_dna.toml", "dynamic_node_id = true")
     workdir = tmp_path / "stack"
