@@ -29,6 +29,7 @@ from drivers.canbus import (
 )
 from drivers.esc_nodes import EscDirectory
 from drivers.node_services import serve_restart, stable_unique_id
+from drivers.storage import durable_write
 
 log = logging.getLogger(__name__)
 
@@ -49,7 +50,7 @@ def own_unique_id(name: str, state_dir: Path | None) -> bytes:
     except (OSError, ValueError) as err:
         log.warning("%s unreadable (%s); drawing a new one", path, err)
     uid = os.urandom(16)
-    path.write_text(uid.hex() + "\n")
+    durable_write(path, uid.hex() + "\n")
     return uid
 
 

@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from drivers.storage import durable_write
 
 log = logging.getLogger(__name__)
 
@@ -204,10 +205,7 @@ def save(path: Path, items: list[MissionItem]) -> None:
                 )
             )
         )
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text("\n".join(lines) + "\n")
-    os.replace(tmp, path)
+    durable_write(path, "\n".join(lines) + "\n")
 
 
 def load(path: Path) -> list[MissionItem]:

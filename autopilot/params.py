@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-import os
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +20,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.avoidance.registry import METHODS
 from drivers.errors import ConfigError
+from drivers.storage import durable_write
 
 log = logging.getLogger(__name__)
 
@@ -193,16 +193,13 @@ def apply_overrides(config: Any, overrides: dict[str, Any], where: str) -> Any:
 
 
 def save_overrides(path: Path, config: Any, defaults: Any) -> None:
-    """Write every parameter that differs from ``defaults`` (atomically: write, then rename)."""
+    """Write every parameter that differs from ``defaults`` (durably: a power cut leaves it old or new)."""
     lines = ["# Parameters set over MAVLink; applied over the config file at start.", "[params]"]
     for spec in PARAMS:
         value = get(config, spec)
         if value != get(defaults, spec):
             lines.append(f"{spec.name} = {int(value) if spec.kind == INT32 else repr(float(value))}")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text("\n".join(lines) + "\n")
-    os.replace(tmp, path)
+    durable_write(path, "\n".join(lines) + "\n")
 
 
 def param_value(config: Any, index: int) -> mavlink.MAVLink_param_value_message:

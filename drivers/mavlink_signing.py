@@ -16,7 +16,6 @@ from __future__ import annotations
 import hashlib
 import hmac
 import logging
-import os
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -25,6 +24,7 @@ from pathlib import Path
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from drivers.errors import ConfigError
+from drivers.storage import durable_write
 
 log = logging.getLogger(__name__)
 
@@ -58,21 +58,6 @@ def load_key(path: str | Path) -> bytes:
     if len(key) != 32:
         raise ConfigError(f"signing key {p}: expected 32 raw bytes or 64 hex digits")
     return key
-
-
-def durable_write(path: Path, text: str) -> None:
-    """Write temp, fsync, rename, fsync the directory: the file is old or new after a power cut."""
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-    fd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 @dataclass
