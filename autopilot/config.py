@@ -168,6 +168,9 @@ class SonarSection:
     schedule: str = "sector"
     survey_sectors: int = 2
     survey_keep_bow: bool = True  # every sector keeps the bow in view; False: they turn to threats astern
+    # "sector": every look_back_every-th sweep may leave the bow for a confirmed contact a sector
+    # keeping it cannot reach (0: never); docs/decisions.md has the figures.
+    look_back_every: int = 2
     # Every sweep's confirmed contacts, with their sigmas, in STATE_DIR/logs/contacts.jsonl (rotated
     # like the .tlog): what the ground station's AIS_VESSEL cannot carry, for post-dive analysis.
     contact_log: bool = True
@@ -175,7 +178,7 @@ class SonarSection:
 
     @property
     def sweeps(self) -> SweepSchedule:
-        return schedule(self.schedule, self.survey_sectors, self.survey_keep_bow)
+        return schedule(self.schedule, self.survey_sectors, self.survey_keep_bow, self.look_back_every)
 
     def validate(self) -> None:
         parse_host_port(self.address, "sonar.address")
@@ -183,6 +186,8 @@ class SonarSection:
             raise ValueError("sonar.steer must be bow, track or watch")
         if self.schedule not in SCHEDULES or not 0 <= self.survey_sectors <= 20:
             raise ValueError(f"sonar.schedule must be one of {', '.join(SCHEDULES)}; survey_sectors 0-20")
+        if not 0 <= self.look_back_every <= 20:
+            raise ValueError("sonar.look_back_every must be 0 (never) to 20 sweeps")
         if self.profile not in ("long-range", "ping360"):
             raise ValueError("sonar.profile must be long-range or ping360")
         if (

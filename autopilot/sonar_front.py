@@ -60,10 +60,17 @@ class SonarFront:
         profile = self.client.profile
         half_sector = math.radians(profile.half_sector_deg)
         sweeps = c.sweeps
+        index = self._swept + 1
         wanted = core.sonar_centre_rad(
-            own, c.steer, half_sector, profile.range_m, unconfirmed(self.tracker, own), sweeps.keeps_bow
+            own,
+            c.steer,
+            half_sector,
+            profile.range_m,
+            unconfirmed(self.tracker, own),
+            sweeps.keeps_bow,
+            sweeps.looks_back(index),
         )
-        plan = sweeps.next_sweep(self._swept + 1, wanted, half_sector)
+        plan = sweeps.next_sweep(index, wanted, half_sector)
         self.client.steer(plan.centre_rad, plan.full_circle)
         pings, swept = self.client.poll(time.monotonic(), pose)
         for p in pings:

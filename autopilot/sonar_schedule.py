@@ -69,15 +69,29 @@ class SweepSchedule(Protocol):
     def next_sweep(self, index: int, sector_centre_rad: float, half_sector_rad: float) -> SweepPlan:
         """Sweep number ``index`` (from 0), given where the steering wants the sector."""
 
+    def looks_back(self, index: int) -> bool:
+        """Whether sector number ``index`` may leave the bow to look at a confirmed contact beyond
+        the reach of a sector that keeps it (``autopilot.sonar_steering.look_back_centre``)."""
+
     def revisit_bounds(self, timing: SonarTiming, half_sector_rad: float) -> RevisitBounds: ...
 
 
 @dataclass(frozen=True)
 class SectorOnly:
     """Every sweep a sector where the steering wants it: the threat's sector at its fastest, and
-    bearings the steering does not reach (on the quarter, astern) never looked at."""
+    bearings the steering does not reach (on the quarter, astern) never looked at, but for every
+    ``look_back_every``-th sweep (0: never), which may turn to a confirmed contact there."""
 
+    look_back_every: int = 2
     keeps_bow = True
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.look_back_every <= 20:
+            raise ValueError("sonar look_back_every must be 0 (never) to 20 sweeps")
+
+    def looks_back(self, index: int) -> bool:
+        n = self.look_back_every
+        return n > 0 and index % n == n - 1
 
     def next_sweep(self, index: int, sector_centre_rad: float, half_sector_rad: float) -> SweepPlan:
         return SweepPlan(sector_centre_rad, half_sector_rad)
@@ -101,6 +115,9 @@ class Survey:
         if self.sectors < 0:
             raise ValueError("survey sectors between circles must not be negative")
 
+    def looks_back(self, index: int) -> bool:
+        return False  # the circles look all round
+
     def next_sweep(self, index: int, sector_centre_rad: float, half_sector_rad: float) -> SweepPlan:
         if index % (self.sectors + 1) == self.sectors:
             return SweepPlan(0.0, FULL_CIRCLE_RAD)
@@ -113,10 +130,12 @@ class Survey:
         return RevisitBounds(self.sectors * sector + 2 * circle, max(threat, 2 * sector), sector, circle)
 
 
-def schedule(name: str, survey_sectors: int = 2, keep_bow: bool = True) -> SweepSchedule:
+def schedule(
+    name: str, survey_sectors: int = 2, keep_bow: bool = True, look_back_every: int = 2
+) -> SweepSchedule:
     """The schedule named in [sonar] schedule."""
     if name == "sector":
-        return SectorOnly()
+        return SectorOnly(look_back_every)
     if name == "survey":
         return Survey(survey_sectors, keep_bow)
     raise ValueError(f"sonar schedule must be one of {', '.join(SCHEDULES)}, not {name!r}")

@@ -86,6 +86,34 @@ def watch_centre(
     return float(centres[order][int(np.argmax(score[order]))])
 
 
+def look_back_centre(
+    heading_rad: float,
+    centre_rad: float,
+    contacts: Iterable[ContactEstimate],
+    half_sector_rad: float,
+    range_m: float,
+    contact_margin_rad: float = math.radians(8.0),
+) -> float | None:
+    """The centre of a sweep that leaves the bow to look at the confirmed contacts within ``range_m``
+    that a sector at ``centre_rad`` (which keeps the bow) misses, or None when it misses none.
+    Prevents a contact the vehicle turned away from, on the quarter or astern, from coasting unseen
+    on a young track's velocity until its track is deleted and the return runs into it (P2 over
+    vcan0: confirmed at 89 m, left at 128 deg off the bow, met again at 10 m)."""
+    near = [c for c in contacts if c.distance_m <= range_m]
+    missed = [
+        c
+        for c in near
+        if abs(math.remainder(c.bearing_rad - heading_rad - centre_rad, 2 * math.pi))
+        > half_sector_rad - contact_margin_rad
+    ]
+    if not missed:
+        return None
+    reach = max(0.0, math.pi - half_sector_rad - math.radians(3.0))
+    return watch_centre(
+        heading_rad, near, half_sector_rad, range_m, contact_margin_rad=contact_margin_rad, reach_rad=reach
+    )
+
+
 def sector_centre(
     steer: str,
     heading_rad: float,
@@ -95,19 +123,22 @@ def sector_centre(
     range_m: float,
     tentative: Iterable[tuple[float, float]] = (),
     keep_bow: bool = True,
+    look_back: bool = False,
 ) -> float:
     """Where the sonar's sector should look, off the bow. "track": along the leg being followed in
     AUTO (``leg_rad`` off the bow: contacts that threaten the track come from there, whichever way
     avoidance has turned the bow), else dead ahead. "watch": the bow in the sector, turned towards
     the confirmed contacts that close, and as far as they leave free towards the leg in AUTO
     (``watch_centre``; with ``keep_bow`` False, for a schedule whose full circles revisit the bow,
-    as far round as the threats are). "bow": dead ahead."""
+    as far round as the threats are; with ``look_back``, a sweep the schedule lets leave the bow,
+    towards the confirmed contacts such a sector misses: ``look_back_centre``). "bow": dead ahead."""
     if steer == "bow":
         return 0.0
     if steer == "watch":
         # Short of the stern by the driver's margin when the schedule's circles revisit the bow.
         reach = None if keep_bow else max(0.0, math.pi - half_sector_rad - math.radians(3.0))
-        return watch_centre(
+        contacts = list(contacts)
+        centre = watch_centre(
             heading_rad,
             contacts,
             half_sector_rad,
@@ -116,6 +147,10 @@ def sector_centre(
             tentative=tentative,
             reach_rad=reach,
         )
+        if look_back and keep_bow:
+            back = look_back_centre(heading_rad, centre, contacts, half_sector_rad, range_m)
+            return centre if back is None else back
+        return centre
     if leg_rad is None:
         return 0.0
     # The bow stays inside the sector (5 deg in): turned far off the track by avoidance, the

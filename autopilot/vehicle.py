@@ -12,7 +12,7 @@ import logging
 import math
 from collections import Counter
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import astuple, dataclass, field
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -43,12 +43,7 @@ class FailsafeParams:
     pilot_input_timeout_s: float = 1.0
 
     def validate(self) -> None:
-        if (
-            min(
-                self.velocity_setpoint_timeout_s, self.attitude_setpoint_timeout_s, self.pilot_input_timeout_s
-            )
-            <= 0
-        ):
+        if min(astuple(self)) <= 0:
             raise ValueError("timeouts must be positive")
 
 
@@ -165,6 +160,7 @@ class VehicleCore:
         range_m: float = 120.0,
         tentative: Sequence[tuple[float, float]] = (),
         keep_bow: bool = True,
+        look_back: bool = False,
     ) -> float:
         """Where the sonar's sector should look, off the bow (``autopilot.sonar_steering.sector_centre``);
         ``tentative``: the (bearing, distance) of tentative tracks not yet looked at again."""
@@ -175,9 +171,8 @@ class VehicleCore:
             goal = self.guidance.points[index]
             course = math.atan2(goal[1] - start[1], goal[0] - start[0])
             along = math.remainder(course - own.heading_rad, 2 * math.pi)
-        return sector_centre(
-            steer, own.heading_rad, along, self.contacts, half_sector_rad, range_m, tentative, keep_bow
-        )
+        sweep = (tentative, keep_bow, look_back)
+        return sector_centre(steer, own.heading_rad, along, self.contacts, half_sector_rad, range_m, *sweep)
 
     # ---- events -------------------------------------------------------------------------------
     def announce(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:

@@ -9,8 +9,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.commands import arm_then_auto
 from autopilot.config import SonarSection
-from autopilot.sonar_schedule import SweepPlan
-from autopilot.sonar_steering import watch_centre
+from autopilot.sonar_schedule import SectorOnly, Survey, SweepPlan
+from autopilot.sonar_steering import look_back_centre, sector_centre, watch_centre
 from autopilot.vehicle import CoreParams, VehicleCore
 from estimation.contacts import ContactEstimate
 from estimation.navigation import OwnShip
@@ -138,3 +138,39 @@ def test_the_core_watches_towards_the_leg_in_auto():
     # Nothing to watch: the same rule.
     core.contacts = []
     assert math.degrees(core.sonar_centre_rad(own(-40.0), "watch")) == pytest.approx(30.0, abs=1e-6)
+
+
+def test_a_look_back_sweep_leaves_the_bow_for_a_confirmed_contact_out_of_reach():
+    half, rng = math.radians(60.0), 120.0
+    heading = math.radians(277.0)
+    # P2 over vcan0: confirmed at 89 m, then 128 deg off the bow to starboard once the vehicle ran west.
+    quarter = [contact(45.0, distance_m=82.0, range_rate=-0.02)]
+    kept = sector_centre("watch", heading, None, quarter, half, rng)
+    assert abs(math.remainder(math.radians(45.0) - heading - kept, 2 * math.pi)) > half  # unseen
+    back = sector_centre("watch", heading, None, quarter, half, rng, look_back=True)
+    off = math.remainder(math.radians(45.0) - heading - back, 2 * math.pi)
+    assert abs(off) <= half - math.radians(8.0)
+    assert abs(back) <= math.pi - half - math.radians(3.0)  # short of the stern, as the driver clamps
+    # Nothing out of the bow-keeping sector's reach (or out of range): the look-back sweep is a sector.
+    ahead = [contact(277.0 + 30.0), contact(45.0, distance_m=150.0, track_id=2)]
+    assert look_back_centre(heading, 0.0, ahead, half, rng) is None
+    assert sector_centre("watch", heading, None, ahead, half, rng, look_back=True) == sector_centre(
+        "watch", heading, None, ahead, half, rng
+    )
+    # Only "watch" looks back; a schedule whose circles revisit the bow has no need to.
+    assert sector_centre("bow", heading, None, quarter, half, rng, look_back=True) == 0.0
+    free = sector_centre("watch", heading, None, quarter, half, rng, keep_bow=False, look_back=True)
+    assert free == sector_centre("watch", heading, None, quarter, half, rng, keep_bow=False)
+
+
+def test_the_sector_schedule_looks_back_every_other_sweep_as_configured():
+    assert [SectorOnly().looks_back(i) for i in range(6)] == [False, True] * 3
+    assert [SectorOnly(3).looks_back(i) for i in range(6)] == [False, False, True] * 2
+    assert not any(SectorOnly(0).looks_back(i) for i in range(6))
+    assert not any(Survey().looks_back(i) for i in range(6))
+    assert SonarSection().sweeps.looks_back(1) and not SonarSection(look_back_every=0).sweeps.looks_back(1)
+    with pytest.raises(ValueError, match="look_back_every"):
+        SonarSection(look_back_every=-1).validate()
+    with pytest.raises(ValueError, match="look_back_every"):
+        SectorOnly(21)
+    assert SyntheticSonar().sweeps.looks_back(1)  # the runner's sonar as the autopilot's default

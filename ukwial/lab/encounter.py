@@ -64,6 +64,7 @@ class SyntheticSonar:
     schedule: str = "sector"
     survey_sectors: int = 2
     survey_keep_bow: bool = True  # every sector keeps the bow in view, as without the circles
+    look_back_every: int = 2  # as [sonar] look_back_every
 
     def __post_init__(self) -> None:
         # As [sonar] steer is checked: an unknown word would otherwise steer like one of the others.
@@ -74,7 +75,7 @@ class SyntheticSonar:
 
     @property
     def sweeps(self) -> SweepSchedule:
-        return schedule(self.schedule, self.survey_sectors, self.survey_keep_bow)
+        return schedule(self.schedule, self.survey_sectors, self.survey_keep_bow, self.look_back_every)
 
     @property
     def timing(self) -> SonarTiming:
@@ -266,6 +267,7 @@ def run_encounter(
                     sonar.max_range_m,
                     unconfirmed(trk, own),
                     sweeps.keeps_bow,
+                    sweeps.looks_back(swept),
                 )
                 plan = sweeps.next_sweep(swept, sonar.centre_rad(wanted), sonar.half_sector_rad)
                 sweep_start, next_scan = next_scan, next_scan + sonar.sweep_s(plan)
