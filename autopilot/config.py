@@ -91,7 +91,8 @@ class MavlinkSection:
     gcs_system_id: int = 255
     gcs_system_id_hi: int = 0
     trusted: list[str] = field(default_factory=list)
-    max_peers: int = 8  # per udpin endpoint; a silent peer is forgotten after 30 s
+    max_peers: int = 8  # per udpin endpoint (senders) or tcpin endpoint (clients)
+    peer_timeout_s: float = 30.0  # a silent udpin sender is forgotten after this
 
     def commanders(self) -> Commanders:
         hi = max(self.gcs_system_id, self.gcs_system_id_hi)
@@ -104,6 +105,8 @@ class MavlinkSection:
             raise ValueError("gcs_system_id is 1-255 (gcs_system_id_hi 0-255)")
         if not 1 <= self.max_peers <= 64:
             raise ValueError("max_peers is 1-64")
+        if not 1.0 <= self.peer_timeout_s <= 3600.0:
+            raise ValueError("peer_timeout_s is 1-3600 s")
         for t in self.trusted:
             parse_component(t)
 

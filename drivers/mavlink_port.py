@@ -216,8 +216,12 @@ class UdpEndpoint(Endpoint):
 
 @dataclass
 class TcpServerEndpoint(Endpoint):
+    """``tcpin``: a server whose clients are each their own stream, at most ``max_clients`` at once;
+    one more is closed as it is accepted (counted), so connections cannot exhaust the process."""
+
     host: str = "127.0.0.1"
     port: int = 5760
+    max_clients: int = 8
     clients: dict[int, socket.socket] = field(default_factory=dict)
     _listener: socket.socket = field(init=False)
 
@@ -249,6 +253,10 @@ class TcpServerEndpoint(Endpoint):
                 conn, _ = self._listener.accept()
             except BlockingIOError:
                 break
+            if len(self.clients) >= self.max_clients:
+                conn.close()
+                self.dropped["too_many_clients"] += 1
+                continue
             conn.setblocking(False)
             conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             self.clients[conn.fileno()] = conn
@@ -339,15 +347,19 @@ class SerialEndpoint(Endpoint):
         self._port.close()
 
 
-def open_endpoint(spec: str, *, max_peers: int = 8) -> Endpoint:
-    """An endpoint from a pymavlink-style connection string."""
+def open_endpoint(spec: str, *, max_peers: int = 8, peer_timeout_s: float = 30.0) -> Endpoint:
+    """An endpoint from a pymavlink-style connection string; ``max_peers``: udpin senders or tcpin
+    clients at once, a silent udpin sender forgotten after ``peer_timeout_s``."""
     kind, sep, rest = spec.partition(":")
     if kind in ("udpin", "udpout", "udp"):
         host, port = parse_host_port(rest, f"MAVLink endpoint {spec!r}")
-        return UdpEndpoint(spec, listen=kind != "udpout", host=host, port=port, max_peers=max_peers)
+        listen = kind != "udpout"
+        return UdpEndpoint(
+            spec, listen=listen, host=host, port=port, max_peers=max_peers, peer_timeout_s=peer_timeout_s
+        )
     if kind == "tcpin":
         host, port = parse_host_port(rest, f"MAVLink endpoint {spec!r}")
-        return TcpServerEndpoint(spec, host=host, port=port)
+        return TcpServerEndpoint(spec, host=host, port=port, max_clients=max_peers)
     if kind == "serial" or spec.startswith("/dev/") or (not sep and os.path.exists(spec.split(",")[0])):
         target = rest if kind == "serial" else spec
         device, _, baud = target.replace(",", ":").partition(":")

@@ -6,6 +6,7 @@ the ground station's are refused; one mission upload at a time."""
 import socket
 import time
 
+import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.link_policy import Commanders
@@ -105,3 +106,44 @@ def test_one_mission_upload_at_a_time():
     ((ack, _),) = server.handle(b, "peer-b", 0.1)
     assert ack.get_type() == "MISSION_ACK" and ack.type == mavlink.MAV_MISSION_DENIED
     assert server.upload is not None and server.upload.peer == "peer-a"
+
+
+def test_tcpin_clients_are_bounded_and_one_more_is_closed():
+    port = free_port()
+    ep = open_endpoint(f"tcpin:127.0.0.1:{port}", max_peers=2)
+    clients = []
+    try:
+        for _ in range(3):
+            c = socket.create_connection(("127.0.0.1", port), timeout=2.0)
+            clients.append(c)
+            time.sleep(0.02)
+            ep.poll()
+        assert len(ep.clients) == 2 and ep.dropped["too_many_clients"] == 1
+        assert clients[2].recv(16) == b""  # closed by the vehicle
+        clients[0].sendall(packed(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3)))
+        time.sleep(0.02)
+        assert [m.get_type() for m, _ in ep.poll()] == ["HEARTBEAT"]  # the first two are served
+        clients[0].close()
+        time.sleep(0.02)
+        ep.poll()  # a client that leaves frees its place
+        c = socket.create_connection(("127.0.0.1", port), timeout=2.0)
+        clients.append(c)
+        time.sleep(0.02)
+        ep.poll()
+        assert len(ep.clients) == 2 and ep.dropped["too_many_clients"] == 1
+    finally:
+        ep.close()
+        for c in clients:
+            c.close()
+
+
+def test_the_peer_timeout_comes_from_the_config():
+    from autopilot.config import MavlinkSection
+
+    with pytest.raises(ValueError, match="peer_timeout_s"):
+        MavlinkSection(peer_timeout_s=0.0).validate()
+    ep = open_endpoint(f"udpin:127.0.0.1:{free_port()}", max_peers=3, peer_timeout_s=5.0)
+    try:
+        assert ep.peer_timeout_s == 5.0 and ep.max_peers == 3
+    finally:
+        ep.close()

@@ -64,8 +64,10 @@ def build_autopilot(
     host, port = parse_host_port(config.dvl.address, "dvl.address")
     state = Path(os.path.expanduser(config.storage.state_dir)) if state_dir is None else state_dir
     state.mkdir(parents=True, exist_ok=True)
-    endpoints = [open_endpoint(e, max_peers=config.mavlink.max_peers) for e in config.mavlink.endpoints]
     m = config.mavlink
+    endpoints = [
+        open_endpoint(e, max_peers=m.max_peers, peer_timeout_s=m.peer_timeout_s) for e in m.endpoints
+    ]
     tlog = (
         TlogWriter(state / "logs" / "ukwial.tlog", int(m.tlog_max_mb * 1e6), m.tlog_keep) if m.tlog else None
     )
