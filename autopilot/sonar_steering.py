@@ -86,6 +86,12 @@ def watch_centre(
     return float(centres[order][int(np.argmax(score[order]))])
 
 
+def stern_reach_rad(half_sector_rad: float) -> float:
+    """How far off the bow a sector's centre may go: short of the stern by the driver's margin, so
+    the sweep's signed angles do not wrap (``drivers.ping360.Ping360Client.steer``)."""
+    return max(0.0, math.pi - half_sector_rad - math.radians(3.0))
+
+
 def look_back_centre(
     heading_rad: float,
     centre_rad: float,
@@ -108,9 +114,13 @@ def look_back_centre(
     ]
     if not missed:
         return None
-    reach = max(0.0, math.pi - half_sector_rad - math.radians(3.0))
     return watch_centre(
-        heading_rad, near, half_sector_rad, range_m, contact_margin_rad=contact_margin_rad, reach_rad=reach
+        heading_rad,
+        near,
+        half_sector_rad,
+        range_m,
+        contact_margin_rad=contact_margin_rad,
+        reach_rad=stern_reach_rad(half_sector_rad),
     )
 
 
@@ -135,8 +145,7 @@ def sector_centre(
     if steer == "bow":
         return 0.0
     if steer == "watch":
-        # Short of the stern by the driver's margin when the schedule's circles revisit the bow.
-        reach = None if keep_bow else max(0.0, math.pi - half_sector_rad - math.radians(3.0))
+        reach = None if keep_bow else stern_reach_rad(half_sector_rad)
         contacts = list(contacts)
         centre = watch_centre(
             heading_rad,

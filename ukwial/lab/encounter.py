@@ -20,7 +20,7 @@ from autopilot.avoidance.params import AvoidanceParams
 from autopilot.avoidance.types import Phase, Prediction
 from autopilot.commands import arm_then_auto
 from autopilot.sonar_schedule import SCHEDULES, SonarTiming, SweepPlan, SweepSchedule, schedule
-from autopilot.sonar_steering import DEFAULT_STEERING, STEERING
+from autopilot.sonar_steering import DEFAULT_STEERING, STEERING, stern_reach_rad
 from autopilot.vehicle import CoreParams, VehicleCore
 from estimation.contacts import KINEMATICS, ContactEstimate, relative_kinematics
 from estimation.models import Detection
@@ -108,7 +108,7 @@ class SyntheticSonar:
         """The sector's centre off the bow, kept short of the stern as the driver keeps it."""
         if self.steer == "bow":
             return 0.0
-        limit = math.pi - self.half_sector_rad - math.radians(3.0)
+        limit = stern_reach_rad(self.half_sector_rad)
         return max(-limit, min(limit, wanted_rad))
 
 
