@@ -41,7 +41,9 @@ def run_wall(loop: InProcessLoop, tool: DroneCANPort | None, wall_s: float, unti
 
 
 def test_every_node_seen_with_info_and_health_follows_a_stopped_esc():
-    loop = InProcessLoop(scenario(stop_at_s=[-1, -1, 4.0, -1, -1, -1]), AutopilotConfig())
+    # ESC 2 stops at 12 s simulated: the lockstep loop runs several times faster than the wall clock
+    # the monitor's GetNodeInfo round trips take, and at 4 s a loaded machine saw it stop first.
+    loop = InProcessLoop(scenario(stop_at_s=[-1, -1, 12.0, -1, -1, -1]), AutopilotConfig())
     tool = DroneCANPort(can.Bus(interface="virtual", channel=loop.channel), 100)
     monitor = NodeMonitor(tool.node)
     try:
@@ -60,9 +62,9 @@ def test_every_node_seen_with_info_and_health_follows_a_stopped_esc():
         assert names[30] == "io.ukwial.sitl.ahrs"
         assert monitor.get(10).info.software_version.major == 0
         assert monitor.get(10).info.hardware_version.unique_id.to_bytes() != bytes(16)
-        assert loop.runner.sim.t_s < 4.0
+        assert loop.runner.sim.t_s < 12.0
         assert monitor.get(10).status.health == 0 and monitor.get(10).status.mode == 0
-        # ESC 2 goes silent at 4 s of simulated time: the autopilot sees it offline after 3 s.
+        # ESC 2 goes silent at 12 s of simulated time: the autopilot sees it offline after 3 s.
         run_wall(loop, tool, 10.0, lambda: monitor.exists(10) and monitor.get(10).status.health != 0)
         assert monitor.get(10).status.health == 1  # WARNING
         assert loop.app.bus.problems == ["ESC 2 missing"]
