@@ -25,6 +25,7 @@ from autopilot import params as parameters
 from autopilot import telemetry
 from autopilot.bus_node import BusNode
 from autopilot.config import AutopilotConfig
+from autopilot.gcs_failsafe import GcsFailsafe
 from autopilot.link import DEFAULT_RATES_HZ, Router, StreamScheduler
 from autopilot.link_commands import LINK_COMMANDS, data_stream, link_command
 from autopilot.mission import MissionServer, Origin
@@ -87,6 +88,7 @@ class AutopilotApp:
     longest_cycle_ms: float = 0.0  # of the control cycle's compute, since start (logged at close)
     _planner: PlanWorker | None = None
     bus: BusNode = field(init=False)
+    gcs: GcsFailsafe = field(default_factory=GcsFailsafe)
 
     def __post_init__(self) -> None:
         self._defaults = self.config
@@ -96,7 +98,9 @@ class AutopilotApp:
         self.core = VehicleCore(self.config.core_params(), [])
         self.bus = BusNode(self.can_port, self.config.can, self.state_dir)
         self.bus.serve_restart(lambda: self.core.armed)
-        self.core.arming_check = self.bus.arming_block
+        self.core.arming_check = lambda: (
+            self.bus.arming_block() or self.gcs.arming_block(self.config.gcs_failsafe)
+        )
         self.navigator = Navigator(self.config.navigation)
         self.sonar_front = SonarFront(Tracker(self.config.tracker), self.sonar, self.contact_log)
         origin = Origin(self.config.origin.lat_deg, self.config.origin.lon_deg)
@@ -177,6 +181,7 @@ class AutopilotApp:
             self._handle_mavlink()
             self._watchdog()
         self._check_bus()
+        self.gcs.check(time.monotonic(), self.core, self.config.gcs_failsafe)
         self._periodic()
         self._account_load(time.monotonic() - t_busy)
         return ran
@@ -271,6 +276,7 @@ class AutopilotApp:
         commanders = self.config.mavlink.commanders()
         for msg, channel in self.router.poll():
             kind = msg.get_type()
+            self.gcs.heard(msg, now, commanders, self.core)
             if (refused := commanders.refuse(msg)) is not None:
                 self._reject("not_a_commander")
                 for ack in refused:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from autopilot.avoidance.params import AvoidanceParams
 from autopilot.control import ControlParams
+from autopilot.gcs_failsafe import GcsFailsafeParams
 from autopilot.guidance import GuidanceParams
 from autopilot.link_policy import Commanders, parse_component
 from autopilot.sonar_schedule import SCHEDULES, SweepSchedule, schedule
@@ -241,6 +242,7 @@ class AutopilotConfig:
     control: ControlParams = field(default_factory=ControlParams)
     guidance: GuidanceParams = field(default_factory=GuidanceParams)
     failsafe: FailsafeParams = field(default_factory=FailsafeParams)
+    gcs_failsafe: GcsFailsafeParams = field(default_factory=GcsFailsafeParams)
     mission: MissionSection = field(default_factory=MissionSection)
     origin: OriginSection = field(default_factory=OriginSection)
     sonar: SonarSection = field(default_factory=SonarSection)

@@ -55,10 +55,13 @@ class Commanders:
     gcs_hi: int = 255
     trusted: frozenset[tuple[int, int]] = frozenset()
 
+    def is_ground_station(self, system_id: int) -> bool:
+        return self.gcs_lo <= system_id <= self.gcs_hi
+
     def may_change(self, kind: str, system_id: int, component_id: int) -> bool:
         if kind not in WRITES:
             return True
-        return self.gcs_lo <= system_id <= self.gcs_hi or (system_id, component_id) in self.trusted
+        return self.is_ground_station(system_id) or (system_id, component_id) in self.trusted
 
     def refuse(self, msg: Any) -> list[Any] | None:
         """None when ``msg`` may be acted on; else what to answer its sender (a COMMAND_ACK DENIED

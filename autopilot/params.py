@@ -88,6 +88,10 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec(
         "FS_PILOT_TIMEOUT", "failsafe", "pilot_input_timeout_s", REAL32, 0.1, 60, "pilot input timeout, s"
     ),
+    ParamSpec(
+        "FS_GCS_ENABLE", "gcs_failsafe", "enable", INT32, 0, 3, "GCS lost: 0 off, 1 warn, 2 disarm, 3 hold"
+    ),
+    ParamSpec("FS_GCS_TIMEOUT", "gcs_failsafe", "timeout_s", REAL32, 1, 120, "GCS heartbeat timeout, s"),
     ParamSpec("FS_AHRS_TIMEOUT", "can", "ahrs_timeout_s", REAL32, 0.05, 10, "no AHRS: stop thrusters, s"),
     ParamSpec(
         "NAV_DVL_TIMEOUT", "navigation", "max_dvl_age_s", REAL32, 0.1, 30, "no DVL: position unhealthy, s"
