@@ -88,7 +88,8 @@ def test_with_an_action_configured_arming_waits_for_the_ground_station():
     fs.heard(heartbeat(), 0.0, GCS, core)
     assert fs.arming_block(GcsFailsafeParams(enable=2)) is None
     fs.check(10.0, core, GcsFailsafeParams(enable=2))
-    assert fs.arming_block(GcsFailsafeParams(enable=3)) == (mavlink.MAV_RESULT_DENIED, "Arm: ground station lost")
+    lost = (mavlink.MAV_RESULT_DENIED, "Arm: ground station lost")
+    assert fs.arming_block(GcsFailsafeParams(enable=3)) == lost
 
 
 def test_off_never_declares_and_a_station_never_heard_is_not_lost():
