@@ -13,11 +13,17 @@ import pytest
 
 from ukwial.stack import ROOT, Stack
 
+# pytest's 300 s (pyproject) guards against a hang. A SITL test's wall time follows the machine: the
+# abeam encounter took 299 s in one CI run, and all three encounters passed 300 s on a loaded one.
+SITL_TIMEOUT_S = 600
+
 
 def pytest_collection_modifyitems(items):
     for item in items:
         if "tests/sitl/" in str(item.fspath).replace(os.sep, "/"):
             item.add_marker(pytest.mark.sitl)
+            if item.get_closest_marker("timeout") is None:
+                item.add_marker(pytest.mark.timeout(SITL_TIMEOUT_S))
 
 
 @pytest.fixture(scope="session")

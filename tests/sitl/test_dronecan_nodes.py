@@ -88,11 +88,14 @@ def test_node_monitor_sees_every_node_with_info_and_health(stack_factory, tmp_pa
         assert all(names[n] == ESC for n in range(20, 26))
         assert len({e[n].info.hardware_version.unique_id.to_bytes() for n in everyone}) == len(everyone)
         assert stack.sim_time() < 20.0
-        # ESC 2 (node 22) goes silent at 20 s of simulated time: the autopilot's health leaves OK.
-        assert tool.spin_until(
-            lambda: 10 in tool.entries() and tool.entries()[10].status.health != 0, 60.0, stack
-        )
-        assert 22 not in tool.entries()
+
+        # ESC 2 (node 22) goes silent at 20 s of simulated time: the autopilot's health leaves OK, and
+        # the tool's own monitor drops node 22 (on its own 3 s timer, which can trail the autopilot's).
+        def escaped() -> bool:
+            e = tool.entries()
+            return 10 in e and e[10].status.health != 0 and 22 not in e
+
+        assert tool.spin_until(escaped, 60.0, stack), sorted(tool.entries())
         assert stack.sim_time() >= 20.0
         said = [m.text for m in stack.gcs.seen if m.get_type() == "STATUSTEXT"]
         assert "ESC 2 missing" in said, said
