@@ -12,6 +12,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from autopilot.avoidance.threats import inflated_m
+from autopilot.avoidance.types import Phase
 from autopilot.mission import Origin
 from autopilot.modes import MODES, Mode
 from autopilot.vehicle import CycleOutput, VehicleCore
@@ -249,24 +251,37 @@ def ais_vessel(e: ContactEstimate, own: OwnShip, origin: Origin) -> mavlink.MAVL
     )
 
 
-def collision(e: ContactEstimate, alert_m: float) -> mavlink.MAVLink_collision_message | None:
-    """COLLISION for a contact whose predicted CPA is inside the alert distance (HIGH inside half of it)."""
-    if e.cpa_m >= alert_m or e.tcpa_s <= 0.0:
+def collision(
+    e: ContactEstimate, alert_m: float, safe_m: float, avoiding: bool
+) -> mavlink.MAVLink_collision_message | None:
+    """COLLISION as ArduPilot's AP_Avoidance grades it: HIGH for a contact the vehicle avoids or whose
+    predicted CPA is inside its safe circle ``safe_m`` (D_b inflated by the CPA's sigma), LOW for one
+    only inside the alert distance; the action is MOVE_HORIZONTALLY while a manoeuvre is for it."""
+    inside = e.tcpa_s > 0.0 and e.cpa_m < max(alert_m, safe_m)
+    if not (avoiding or inside):
         return None
-    threat = (
-        mavlink.MAV_COLLISION_THREAT_LEVEL_HIGH
-        if e.cpa_m < alert_m / 2
-        else mavlink.MAV_COLLISION_THREAT_LEVEL_LOW
-    )
+    high = avoiding or (e.tcpa_s > 0.0 and e.cpa_m < safe_m)
     return mavlink.MAVLink_collision_message(
         mavlink.MAV_COLLISION_SRC_MAVLINK_GPS_GLOBAL_INT,
         970_000_000 + e.track_id,
-        mavlink.MAV_COLLISION_ACTION_REPORT,
-        threat,
+        mavlink.MAV_COLLISION_ACTION_MOVE_HORIZONTALLY if avoiding else mavlink.MAV_COLLISION_ACTION_REPORT,
+        mavlink.MAV_COLLISION_THREAT_LEVEL_HIGH if high else mavlink.MAV_COLLISION_THREAT_LEVEL_LOW,
         e.tcpa_s,
         0.0,
         e.cpa_m,
     )
+
+
+def collisions(s: Snapshot) -> list[mavlink.MAVLink_collision_message]:
+    """COLLISION for each contact that is a threat or inside the alert distance."""
+    cmd = s.cycle.avoidance if s.cycle is not None else None
+    avoided = set(cmd.threats) if cmd is not None and cmd.phase in (Phase.TURN, Phase.CLOSING) else set()
+    p = s.core.params.avoidance
+    return [
+        m
+        for e in s.contacts
+        if (m := collision(e, s.alert_distance_m, inflated_m(p, e.sigma["cpa_m"]), e.track_id in avoided))
+    ]
 
 
 def statustext(severity: int, text: str) -> mavlink.MAVLink_statustext_message:
@@ -328,7 +343,7 @@ STREAMS: dict[str, tuple[bool, Callable[[Snapshot], Any]]] = {
     "ESC_TELEMETRY_5_TO_8": (False, lambda s: esc_telemetry(s.esc_status, 4)),
     "POSITION_TARGET_LOCAL_NED": (False, lambda s: position_target(s.cycle, s.time_boot_ms)),
     "AIS_VESSEL": (True, lambda s: [ais_vessel(e, s.own, s.origin) for e in s.contacts]),
-    "COLLISION": (False, lambda s: [m for e in s.contacts if (m := collision(e, s.alert_distance_m))]),
+    "COLLISION": (False, collisions),
     "ATTITUDE": (True, lambda s: attitude(s.own, s.time_boot_ms)),
     "LOCAL_POSITION_NED": (True, lambda s: local_position(s.own, s.time_boot_ms)),
     "GLOBAL_POSITION_INT": (True, lambda s: global_position(s.own, s.origin, s.time_boot_ms)),

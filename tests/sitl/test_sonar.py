@@ -112,8 +112,14 @@ def test_encounter_over_vcan0(stack_factory, tmp_path, d_b):
         ais[-1].velocity / 100,
         [(math.degrees(c["course_rad"]), c["speed_mps"]) for c in history[-3:]],
     )
+    # The contact avoided was reported HIGH with the action taken. Not necessarily the first report: a
+    # young track's CPA can lie between its safe circle and the alert distance (CI run of stop 35).
     coll = [m for m in gcs.seen if m.get_type() == "COLLISION"]
-    assert coll and coll[0].threat_level == mavlink.MAV_COLLISION_THREAT_LEVEL_HIGH
+    assert any(
+        m.threat_level == mavlink.MAV_COLLISION_THREAT_LEVEL_HIGH
+        and m.action == mavlink.MAV_COLLISION_ACTION_MOVE_HORIZONTALLY
+        for m in coll
+    ), [(m.id, m.threat_level, m.action, round(m.horizontal_minimum_delta)) for m in coll[:5]]
     texts = [m.text for m in gcs.seen if m.get_type() == "STATUSTEXT"]
     print("STATUSTEXT:", [t for t in texts if "Avoidance" in t])
     assert any(t.startswith("Avoidance turn") for t in texts)
