@@ -77,7 +77,6 @@ class AutopilotApp:
     sonar_front: SonarFront = field(init=False)
     _defaults: AutopilotConfig = field(init=False)
     _last_ahrs_wall_s: float = field(default_factory=time.monotonic)
-    _boot_wall_s: float = field(default_factory=time.monotonic)
     _failsafe_active: bool = False
     _fault_active: bool = False
     _reported: int = 0
@@ -89,6 +88,8 @@ class AutopilotApp:
     _planner: PlanWorker | None = None
     bus: BusNode = field(init=False)
     gcs: GcsFailsafe = field(default_factory=GcsFailsafe)
+    # The telemetry streams' clock: the wall's, or the simulation's when a lockstep loop runs faster.
+    stream_clock: Callable[[], float] = time.monotonic
 
     def __post_init__(self) -> None:
         self._defaults = self.config
@@ -145,7 +146,10 @@ class AutopilotApp:
         self.rejected[reason] = self.rejected.get(reason, 0) + 1
 
     def _time_boot_ms(self) -> int:
-        return int((time.monotonic() - self._boot_wall_s) * 1000) & 0xFFFFFFFF
+        # The vehicle's clock (the AHRS's), as ArduPilot's SITL reports simulated time: a companion's
+        # tracker steps on it, in lockstep as on hardware.
+        stamp = self.navigator.stamp_s
+        return int(stamp * 1000) & 0xFFFFFFFF if stamp is not None else 0
 
     # ---- the loop -----------------------------------------------------------------------------
     def spin_once(self, timeout_s: float = 0.05) -> int:
@@ -375,7 +379,7 @@ class AutopilotApp:
     def _periodic(self) -> None:
         for severity, text in self.core.take_events():
             self.router.send(telemetry.statustext(severity, text))
-        for name in self.streams.due(time.monotonic()):
+        for name in self.streams.due(self.stream_clock()):
             msg = self._build(name)
             for m in msg if isinstance(msg, list) else [msg] if msg is not None else []:
                 self.router.send(m)

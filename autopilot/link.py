@@ -199,8 +199,11 @@ class StreamScheduler:
         out = []
         for name, rate in self.rates_hz.items():
             t = self._next.get(name, 0.0)
+            if t - now_s > 1.0 / rate:
+                t = now_s  # the clock stepped back (a new clock): due now
             if now_s >= t:
                 out.append(name)
-                # Catch up by whole periods, never in a burst after a stall.
-                self._next[name] = max(t + 1.0 / rate, now_s)
+                # Keep the phase; after a stall of a period or more, once now and on from there.
+                nxt = t + 1.0 / rate
+                self._next[name] = nxt if nxt > now_s else now_s + 1.0 / rate
         return out

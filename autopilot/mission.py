@@ -392,7 +392,9 @@ class MissionServer:
         self.changed = True
 
     def current_message(self) -> mavlink.MAVLink_mission_current_message:
-        return mavlink.MAVLink_mission_current_message(self.current_seq if self.items else 0)
+        # total: the items after home (the last seq), as ArduPilot; a companion re-downloads on a change.
+        total = len(self.items) - 1 if self.items else 0xFFFF
+        return mavlink.MAVLink_mission_current_message(self.current_seq if self.items else 0, total)
 
     def track(self) -> list[tuple[float, float]]:
         return track_of(self.items, self.origin)

@@ -119,10 +119,12 @@ def test_clear_and_set_current():
     upload(server, [(10.0, 0.0), (20.0, 0.0)])
     ((cur, _),) = server.handle(wire(mavlink.MAVLink_mission_set_current_message(1, 1, 2)), GCS, 0.0)
     assert cur.get_type() == "MISSION_CURRENT" and cur.seq == 2
+    assert cur.total == 2  # the items after home, so a companion sees the mission change
     ((ack, _),) = server.handle(wire(mavlink.MAVLink_mission_set_current_message(1, 1, 9)), GCS, 0.0)
     assert ack.type == mavlink.MAV_MISSION_INVALID_SEQUENCE
     ((ack, _),) = server.handle(wire(mavlink.MAVLink_mission_clear_all_message(1, 1, 0)), GCS, 0.0)
     assert ack.type == mavlink.MAV_MISSION_ACCEPTED and server.items == []
+    assert server.current_message().total == 0xFFFF  # no mission, as the field's definition says
 
 
 def test_other_mission_types_are_unsupported():
