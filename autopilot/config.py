@@ -137,6 +137,25 @@ class OriginSection:
 
 
 @dataclass(frozen=True)
+class CompanionSection:
+    """``ukwial companion``: the flight controller it steers over MAVLink, and as whom."""
+
+    fc: str = "udpin:127.0.0.1:14551"  # where the FC (or the router beside it) sends to us
+    fc_system_id: int = 1
+    fc_component_id: int = 1
+    component_id: int = 196  # MAV_COMP_ID_OBSTACLE_AVOIDANCE
+    setpoint_rate_hz: float = 10.0  # ArduSub drops a GUIDED velocity target after 3 s
+    position_timeout_s: float = 1.0  # LOCAL_POSITION_NED older than this: no position to steer by
+    gcs: list[str] = field(default_factory=list)  # endpoints of ground stations heard directly
+
+    def validate(self) -> None:
+        if not all(1 <= i <= 255 for i in (self.fc_system_id, self.fc_component_id, self.component_id)):
+            raise ValueError("companion MAVLink ids must be 1..255")
+        if not 1.0 <= self.setpoint_rate_hz <= 50.0 or not 0.1 <= self.position_timeout_s <= 10.0:
+            raise ValueError("companion setpoint_rate_hz is 1-50, position_timeout_s 0.1-10 s")
+
+
+@dataclass(frozen=True)
 class StorageSection:
     """Where the mission, the parameters set over MAVLink and the .tlogs live."""
 
@@ -249,6 +268,7 @@ class AutopilotConfig:
     tracker: TrackerParams = field(default_factory=TrackerParams)
     avoidance: AvoidanceParams = field(default_factory=AvoidanceParams)
     storage: StorageSection = field(default_factory=StorageSection)
+    companion: CompanionSection = field(default_factory=CompanionSection)
 
     @classmethod
     def load(cls, path: str | Path) -> AutopilotConfig:

@@ -12,8 +12,9 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from autopilot.avoidance.params import AvoidanceParams
 from autopilot.avoidance.threats import inflated_m
-from autopilot.avoidance.types import Phase
+from autopilot.avoidance.types import Command, Phase
 from autopilot.mission import Origin
 from autopilot.modes import MODES, Mode
 from autopilot.vehicle import CycleOutput, VehicleCore
@@ -272,16 +273,22 @@ def collision(
     )
 
 
-def collisions(s: Snapshot) -> list[mavlink.MAVLink_collision_message]:
-    """COLLISION for each contact that is a threat or inside the alert distance."""
-    cmd = s.cycle.avoidance if s.cycle is not None else None
+def collisions(
+    contacts: list[ContactEstimate], cmd: Command | None, params: AvoidanceParams, alert_m: float
+) -> list[mavlink.MAVLink_collision_message]:
+    """COLLISION for each contact that is a threat or inside the alert distance, given the avoidance's
+    last command ``cmd`` (the tracks a TURN or CLOSING is for are the ones avoided)."""
     avoided = set(cmd.threats) if cmd is not None and cmd.phase in (Phase.TURN, Phase.CLOSING) else set()
-    p = s.core.params.avoidance
     return [
         m
-        for e in s.contacts
-        if (m := collision(e, s.alert_distance_m, inflated_m(p, e.sigma["cpa_m"]), e.track_id in avoided))
+        for e in contacts
+        if (m := collision(e, alert_m, inflated_m(params, e.sigma["cpa_m"]), e.track_id in avoided))
     ]
+
+
+def _collisions(s: Snapshot) -> list[mavlink.MAVLink_collision_message]:
+    cmd = s.cycle.avoidance if s.cycle is not None else None
+    return collisions(s.contacts, cmd, s.core.params.avoidance, s.alert_distance_m)
 
 
 def statustext(severity: int, text: str) -> mavlink.MAVLink_statustext_message:
@@ -343,7 +350,7 @@ STREAMS: dict[str, tuple[bool, Callable[[Snapshot], Any]]] = {
     "ESC_TELEMETRY_5_TO_8": (False, lambda s: esc_telemetry(s.esc_status, 4)),
     "POSITION_TARGET_LOCAL_NED": (False, lambda s: position_target(s.cycle, s.time_boot_ms)),
     "AIS_VESSEL": (True, lambda s: [ais_vessel(e, s.own, s.origin) for e in s.contacts]),
-    "COLLISION": (False, collisions),
+    "COLLISION": (False, _collisions),
     "ATTITUDE": (True, lambda s: attitude(s.own, s.time_boot_ms)),
     "LOCAL_POSITION_NED": (True, lambda s: local_position(s.own, s.time_boot_ms)),
     "GLOBAL_POSITION_INT": (True, lambda s: global_position(s.own, s.origin, s.time_boot_ms)),

@@ -1,8 +1,6 @@
 """COLLISION graded as ArduPilot's AP_Avoidance grades it: HIGH for what the vehicle avoids or whose
 CPA is inside its safe circle, LOW for what is only inside the alert distance."""
 
-from types import SimpleNamespace
-
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.avoidance.params import AvoidanceParams
@@ -20,11 +18,9 @@ def contact(track_id: int, cpa_m: float, sigma_cpa_m: float = 0.0, tcpa_s: float
 
 
 def report(contacts, phase=None, threats=(), d_b=25.0, alert=50.0):
-    cycle = None if phase is None else SimpleNamespace(avoidance=Command(1.0, 0.0, None, phase, threats))
-    params = SimpleNamespace(avoidance=AvoidanceParams(safe_distance_m=d_b, sigma_k=2.0))
-    core = SimpleNamespace(params=params)
-    snap = SimpleNamespace(cycle=cycle, core=core, contacts=contacts, alert_distance_m=alert)
-    return {m.id - 970_000_000: (m.threat_level, m.action) for m in collisions(snap)}
+    cmd = None if phase is None else Command(1.0, 0.0, None, phase, threats)
+    params = AvoidanceParams(safe_distance_m=d_b, sigma_k=2.0)
+    return {m.id - 970_000_000: (m.threat_level, m.action) for m in collisions(contacts, cmd, params, alert)}
 
 
 def test_graded_by_the_safe_circle_and_the_alert_distance():

@@ -104,6 +104,30 @@ def _cmd_autopilot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_companion(args: argparse.Namespace) -> int:
+    from autopilot.config import AutopilotConfig
+    from ukwial.runtime import build_companion, with_overrides
+
+    config = with_overrides(AutopilotConfig.load(args.config), sonar=args.sonar)
+    companion = dataclasses.replace(
+        config.companion, fc=args.fc or config.companion.fc, gcs=args.gcs or config.companion.gcs
+    )
+    companion.validate()
+    config = dataclasses.replace(config, companion=companion)
+    state = Path(args.state_dir) if args.state_dir else None
+    app = build_companion(config, state_dir=state)
+    stop = _StopFlag()
+    log.info("companion on %s as component %d", companion.fc, companion.component_id)
+    try:
+        app.run(should_stop=stop)
+    finally:
+        app.close()
+    log.info(
+        "companion stopped: %d setpoints sent, stage %s", app.takeover.setpoints_sent, app.takeover.stage
+    )
+    return 0
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from ukwial.demo import run_demo
 
@@ -248,6 +272,14 @@ def parser() -> argparse.ArgumentParser:
         "--state-dir", help="mission, parameters and .tlog directory (overrides storage.state_dir)"
     )
     a.set_defaults(func=_cmd_autopilot)
+
+    m = sub.add_parser("companion", help="tracker and avoidance steering a flight controller over MAVLink")
+    m.add_argument("--fc", help="MAVLink connection to the flight controller, overrides [companion] fc")
+    m.add_argument("--config", required=True, help="TOML with [companion], [sonar], [tracker], [avoidance]")
+    m.add_argument("--sonar", help="HOST:PORT of the Ping360-protocol sonar, overrides the config")
+    m.add_argument("--gcs", action="append", help="a ground station's MAVLink endpoint, heard directly")
+    m.add_argument("--state-dir", help="contact log directory (overrides storage.state_dir)")
+    m.set_defaults(func=_cmd_companion)
 
     d = sub.add_parser("demo", help="SITL and autopilot in one process, lockstep, with summary and plots")
     d.add_argument("--scenario", help="scenario TOML (default: the packaged reference encounter P1)")

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from autopilot.app import AutopilotApp
+from autopilot.companion.app import CompanionApp
 from autopilot.config import AutopilotConfig
 from autopilot.link import Router
 from drivers.canbus import DroneCANPort, open_bus
@@ -103,6 +104,30 @@ def build_autopilot(
         track_forced=track_forced,
         contact_log=contact_log,
     )
+
+
+def build_companion(config: AutopilotConfig, *, state_dir: Path | None = None) -> CompanionApp:
+    """``ukwial companion``: the FC link first, then the ground stations heard directly; the sonar."""
+    c, m = config.companion, config.mavlink
+    specs = [c.fc, *c.gcs]
+    endpoints = [open_endpoint(e, max_peers=m.max_peers, peer_timeout_s=m.peer_timeout_s) for e in specs]
+    state = Path(os.path.expanduser(config.storage.state_dir)) if state_dir is None else state_dir
+    state.mkdir(parents=True, exist_ok=True)
+    key = load_key(os.path.expanduser(m.signing_key)) if m.signing_key else None
+    signing = Signing(key, store=state / "companion_signing_timestamp")
+    router = Router(endpoints, c.fc_system_id, c.component_id, signing=signing)
+    sonar = None
+    if config.sonar.enabled:
+        s_host, s_port = parse_host_port(config.sonar.address, "sonar.address")
+        sonar = Ping360Client(s_host, s_port, config.sonar.scan_profile())
+    contact_log = (
+        JsonLinesWriter(
+            state / "logs" / "contacts.jsonl", int(config.sonar.contact_log_max_mb * 1e6), m.tlog_keep
+        )
+        if sonar is not None and config.sonar.contact_log
+        else None
+    )
+    return CompanionApp(config, router, sonar=sonar, contact_log=contact_log)
 
 
 def with_overrides(

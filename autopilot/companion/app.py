@@ -1,0 +1,276 @@
+"""The companion process shell: MAVLink from the FC in, the sonar's sweeps tracked, the shadow avoidance
+run on the FC's mission, and the takeover's messages out; no CAN and no thrusters.
+
+The shadow is a :class:`VehicleCore` that never arms: it runs the same guidance, tracker feed and
+avoidance as ``ukwial autopilot`` on the mission downloaded from the FC, so both deployments decide
+alike; only its setpoints leave the process, and only while the takeover flies the FC.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from autopilot import telemetry
+from autopilot.avoidance.types import Command
+from autopilot.companion.fc_view import FcView
+from autopilot.companion.mission_download import MissionDownload
+from autopilot.companion.takeover import FLYING, Stage, Takeover
+from autopilot.config import AutopilotConfig
+from autopilot.link import Router, message_id
+from autopilot.mission import track_of
+from autopilot.modes import Mode
+from autopilot.param_protocol import handle_param
+from autopilot.plan_worker import PlanWorker
+from autopilot.sonar_front import SonarFront
+from autopilot.vehicle import CycleOutput, VehicleCore
+from drivers.ping360 import Ping360Client
+from drivers.tlog import JsonLinesWriter
+from estimation.navigation import OwnShip
+from estimation.tracker import Tracker
+
+log = logging.getLogger(__name__)
+
+# What the companion asks the FC to stream (Hz), by MAV_CMD_SET_MESSAGE_INTERVAL.
+STREAMS_HZ = {"ATTITUDE": 20.0, "LOCAL_POSITION_NED": 10.0, "MISSION_CURRENT": 1.0, "HOME_POSITION": 0.5}
+SHADOW_PERIOD_S = 0.05  # the shadow's cycle, on the companion's clock
+# The shadow's own mode changes and turn points are the FC's to announce, not ours.
+SHADOW_QUIET = ("Mode ", "Armed", "Disarmed", "Reached turn point", "Track complete", "Navigation lost")
+
+
+@dataclass
+class CompanionApp:
+    config: AutopilotConfig
+    router: Router
+    sonar: Ping360Client | None = None
+    contact_log: JsonLinesWriter | None = None
+    clock: Callable[[], float] = time.monotonic
+    shadow: VehicleCore = field(init=False)
+    view: FcView = field(init=False)
+    download: MissionDownload = field(init=False)
+    takeover: Takeover = field(init=False)
+    sonar_front: SonarFront = field(init=False)
+    rejected: Counter[str] = field(default_factory=Counter)
+    last_cycle: CycleOutput | None = None
+    waypoint_seqs: list[int] = field(default_factory=list)  # mission seq of each turn point
+    _planner: PlanWorker | None = None
+    _next_cycle_s: float = 0.0
+    _next_heartbeat_s: float = 0.0
+    _next_report_s: float = 0.0
+    _next_request_s: float = 0.0
+    _heard: dict[str, float] = field(default_factory=dict)  # message name -> companion clock
+    _seq_synced: int | None = None
+    _total: int | None = None
+
+    def __post_init__(self) -> None:
+        c = self.config.companion
+        self.shadow = VehicleCore(self.config.core_params(), [])
+        self.view = FcView(c.fc_system_id, c.fc_component_id)
+        self.download = MissionDownload(c.fc_system_id, c.fc_component_id)
+        self.takeover = Takeover(setpoint_period_s=1.0 / c.setpoint_rate_hz)
+        self.sonar_front = SonarFront(Tracker(self.config.tracker), self.sonar, self.contact_log)
+        if self.config.avoidance.background_planning:
+            self._planner = PlanWorker()
+            self.shadow.avoidance.plan_in_background()
+
+    @property
+    def contacts(self) -> list[Any]:
+        return self.sonar_front.contacts
+
+    def _to_fc(self, msgs: list[Any]) -> None:
+        for m in msgs:
+            self.router.send(m)
+
+    # ---- the loop -----------------------------------------------------------------------------
+    def spin_once(self, idle_s: float = 0.005) -> None:
+        now = self.clock()
+        got = self.router.poll()
+        for msg, _ in got:
+            self._handle(msg, now)
+        own = self.view.own_ship(now, self.config.companion.position_timeout_s)
+        if own is not None:
+            self.sonar_front.step(own, self.shadow, self.config.sonar, self._reject)
+            if now >= self._next_cycle_s:
+                self._next_cycle_s = now + SHADOW_PERIOD_S
+                self._cycle(own, now)
+        self._periodic(now, own)
+        if not got and idle_s > 0:
+            time.sleep(idle_s)
+
+    def run(self, should_stop: Callable[[], bool] = lambda: False) -> None:
+        while not should_stop():
+            self.spin_once()
+
+    def _reject(self, reason: str) -> None:
+        self.rejected[reason] += 1
+
+    def _cycle(self, own: OwnShip, now: float) -> None:
+        if self.takeover.flying and not own.healthy:
+            self.takeover.position_lost()  # the shadow waits, its manoeuvre kept, for the position
+            return
+        self._sync_shadow(own)
+        if self._planner is not None:
+            self._planner.pump(self.shadow.avoidance)
+        out = self.shadow.step(own, own.stamp_s)
+        if self._planner is not None:
+            self._planner.pump(self.shadow.avoidance)
+        self.last_cycle = out
+        index = self.shadow.active_index
+        resume = self.waypoint_seqs[index] if index is not None and index < len(self.waypoint_seqs) else None
+        msgs = self.takeover.step(now, self.view, out.avoidance, out.setpoint, resume, own.healthy)
+        self._to_fc(msgs)
+        if self.takeover.stand_down and self.config.avoidance.enabled:
+            self._set_enabled(False)
+
+    def _sync_shadow(self, own: OwnShip) -> None:
+        """The shadow flies what the FC flies: AUTO on its mission at its current item while the FC is
+        in AUTO, and stays in AUTO while the takeover flies the FC; otherwise it watches only."""
+        if self.takeover.flying:
+            return
+        v = self.view
+        want_auto = v.mode == Mode.AUTO and v.armed and own.healthy and bool(self.shadow.track)
+        if not want_auto:
+            if self.shadow.mode != Mode.MANUAL:
+                self.shadow.set_mode(Mode.MANUAL)
+            self._seq_synced = None
+            return
+        if self.shadow.own is None:
+            return  # the first step gives it the own ship
+        if self.shadow.mode != Mode.AUTO:
+            self.shadow.set_mode(Mode.AUTO)
+            self._seq_synced = None
+        seq = self.view.current_seq
+        if seq is not None and seq != self._seq_synced:
+            later = [k for k, s in enumerate(self.waypoint_seqs) if s >= seq]
+            if later:
+                self.shadow.set_current(later[0])
+            self._seq_synced = seq
+
+    # ---- MAVLink in ---------------------------------------------------------------------------
+    def _handle(self, msg: Any, now: float) -> None:
+        kind = msg.get_type()
+        c = self.config.companion
+        if self.view.update(msg, now):
+            self._heard[kind] = now
+            if kind == "MISSION_CURRENT" and self.view.mission_total != self._total:
+                self._total = self.view.mission_total
+                self._to_fc(self.download.start(now))
+            elif kind == "HEARTBEAT" and not self.download.active and self.download.items is None:
+                self._to_fc(self.download.start(now))
+            self._apply_mission()
+            return
+        ours = getattr(msg, "target_component", None) == c.component_id
+        if self.view.is_fc(msg):
+            if kind.startswith("MISSION_"):
+                self._to_fc(self.download.handle(msg, now))
+                self._apply_mission()
+            elif kind == "COMMAND_ACK" and getattr(msg, "target_component", 0) == c.component_id:
+                self.takeover.on_ack(msg, self.view)
+            return
+        if kind == "MANUAL_CONTROL" and getattr(msg, "target", 0) == c.fc_system_id:
+            self.takeover.operator_override("pilot input")
+        elif kind.startswith("PARAM_") and (ours or getattr(msg, "target_component", None) == 0):
+            self._param(msg)
+
+    def _apply_mission(self) -> None:
+        items, origin = self.download.items, self.view.origin
+        if items is None or origin is None:
+            return
+        seqs = [i.seq for i in items[1:] if i.command == mavlink.MAV_CMD_NAV_WAYPOINT]
+        track = track_of(items, origin)
+        if track != self.shadow.track or seqs != self.waypoint_seqs:
+            self.waypoint_seqs = seqs
+            self.shadow.set_track(track)
+            self._seq_synced = None
+            log.info("mission from the FC: %d turn points", len(track))
+
+    def _param(self, msg: Any) -> None:
+        out = handle_param(msg, self.config)
+        if out.rejected is not None:
+            self._reject(out.rejected)
+        if out.warning is not None:
+            self.router.send(telemetry.statustext(mavlink.MAV_SEVERITY_WARNING, out.warning))
+        for reply in out.to_sender + out.to_all:
+            self.router.send(reply)
+        if out.config is not self.config:
+            was = self.config.avoidance.enabled
+            self._apply(out.config)
+            if out.config.avoidance.enabled and not was:
+                self.takeover.re_enable()
+
+    def _apply(self, config: AutopilotConfig) -> None:
+        self.config = config
+        self.shadow.apply_params(config.core_params())
+
+    def _set_enabled(self, enabled: bool) -> None:
+        avoidance = dataclasses.replace(self.config.avoidance, enabled=enabled)
+        self._apply(dataclasses.replace(self.config, avoidance=avoidance))
+
+    # ---- MAVLink out --------------------------------------------------------------------------
+    def _periodic(self, now: float, own: OwnShip | None) -> None:
+        self._to_fc(self.download.tick(now))
+        for severity, text in self.shadow.take_events():
+            if not text.startswith(SHADOW_QUIET):
+                self.router.send(telemetry.statustext(severity, text))
+        for severity, text in self.takeover.events:
+            log.info("%s", text)
+            self.router.send(telemetry.statustext(severity, text))
+        self.takeover.events.clear()
+        if now >= self._next_heartbeat_s:
+            self._next_heartbeat_s = now + 1.0
+            self.router.send(heartbeat(self.takeover.stage))
+        if now >= self._next_request_s and self.view.heartbeat_s is not None:
+            self._next_request_s = now + 5.0
+            self._to_fc(self._stream_requests(now))
+        if now >= self._next_report_s and own is not None:
+            self._next_report_s = now + 1.0
+            cmd: Command | None = self.last_cycle.avoidance if self.last_cycle is not None else None
+            p = self.shadow.params.avoidance
+            for m in telemetry.collisions(self.contacts, cmd, p, self.config.sonar.alert_distance_m):
+                self.router.send(m)
+            if self.view.origin is not None:
+                for e in self.contacts:
+                    self.router.send(telemetry.ais_vessel(e, own, self.view.origin))
+
+    def _stream_requests(self, now: float) -> list[Any]:
+        """MAV_CMD_SET_MESSAGE_INTERVAL for each stream not heard lately."""
+        out = []
+        for name, hz in STREAMS_HZ.items():
+            if now - self._heard.get(name, -1e9) > max(2.0, 3.0 / hz):
+                out.append(
+                    mavlink.MAVLink_command_long_message(
+                        self.view.system_id,
+                        self.view.component_id,
+                        mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                        0,
+                        message_id(name),
+                        1e6 / hz,
+                        0,
+                        0,
+                        0,
+                        0,
+                        0,
+                    )
+                )
+        return out
+
+    def close(self) -> None:
+        self.sonar_front.close()
+        if self._planner is not None:
+            self._planner.close()
+        self.router.close()
+
+
+def heartbeat(stage: Stage) -> mavlink.MAVLink_heartbeat_message:
+    """An onboard controller's heartbeat: ACTIVE while it flies the FC, STANDBY otherwise."""
+    status = mavlink.MAV_STATE_ACTIVE if stage in FLYING else mavlink.MAV_STATE_STANDBY
+    return mavlink.MAVLink_heartbeat_message(
+        mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, status, 3
+    )

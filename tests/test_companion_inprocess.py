@@ -1,0 +1,81 @@
+"""``ukwial companion`` beside ``ukwial autopilot`` standing in for ArduSub, in one process: the SITL
+and the FC on python-can's virtual bus in lockstep, the companion on real MAVLink over loopback UDP
+and the SITL's Ping360-protocol sonar. The FC's own avoidance is off; only the companion avoids."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from autopilot.avoidance.params import AvoidanceParams
+from autopilot.companion.takeover import Stage
+from autopilot.config import AutopilotConfig, CompanionSection, MavlinkSection, SonarSection
+from autopilot.modes import Mode
+from sitl.scenario import Scenario, TrackSpec, packaged_scenario
+from ukwial.demo import InProcessLoop
+from ukwial.runtime import build_companion
+from ukwial.stack import free_port
+
+D_B = 25.0
+TRACK = ((250.0, 0.0), (280.0, 0.0), (280.0, 20.0))  # a 3-item mission: the encounter is on leg 1
+
+
+def _distance(s) -> float:
+    own, c = s["own"], s["contacts"][0]
+    return math.hypot(c["north_m"] - own["north_m"], c["east_m"] - own["east_m"])
+
+
+def test_companion_takes_over_in_guided_keeps_d_b_and_resumes_the_mission_at_its_item(tmp_path):
+    scenario = Scenario.load(packaged_scenario("p1"))
+    scenario = dataclasses.replace(scenario, track=TrackSpec(points=list(TRACK)))
+    port = free_port()
+    fc_config = AutopilotConfig(
+        avoidance=AvoidanceParams(enabled=False),
+        sonar=SonarSection(enabled=False),
+        mavlink=MavlinkSection(trusted=["1:196"]),
+    )
+    loop = InProcessLoop(scenario, fc_config, mavlink=[f"udpin:127.0.0.1:{port}"])
+    sonar = f"127.0.0.1:{loop.runner.sonar.port}"
+    config = AutopilotConfig(
+        companion=CompanionSection(fc=f"udpout:127.0.0.1:{port}"),
+        sonar=dataclasses.replace(SonarSection(), address=sonar),
+        avoidance=AvoidanceParams(safe_distance_m=D_B, background_planning=False),
+    )
+    companion = build_companion(config, state_dir=tmp_path)
+    # One clock for the whole loop, the simulation's: the FC's telemetry streams and the companion.
+    loop.app.stream_clock = companion.clock = lambda: loop.runner.sim.t_s
+    modes: list[tuple[float, Mode, int]] = []
+    stages: list[tuple[float, Stage]] = []
+    try:
+        loop.start_auto()
+        while loop.runner.sim.t_s < 420.0:
+            loop.tick()
+            companion.spin_once(idle_s=0.0)
+            t, fc = loop.runner.sim.t_s, loop.app.core
+            if not modes or modes[-1][1] != fc.mode:
+                modes.append((t, fc.mode, loop.app.missions.current_seq))
+            if not stages or stages[-1][1] != companion.takeover.stage:
+                stages.append((t, companion.takeover.stage))
+            if loop.app.core.guidance is not None and loop.app.core.guidance.complete:
+                break
+    finally:
+        companion.close()
+        loop.close()
+    print("FC modes:", [(round(t, 1), m.name, seq) for t, m, seq in modes])
+    print("companion:", [(round(t, 1), s.value) for t, s in stages])
+    cpa = min(_distance(s) for s in loop.truth)
+    print(f"CPA {cpa:.1f} m, setpoints {companion.takeover.setpoints_sent}, FC rejected {dict(fc.rejected)}")
+    # It learnt the mission from the FC and took over in GUIDED for the manoeuvre, then handed back:
+    # AUTO again at item 1, the item active when it took over, and the FC flew the rest of the mission.
+    assert companion.waypoint_seqs == [1, 2, 3]
+    names = [m for _, m, _ in modes]
+    assert names[:3] == [Mode.AUTO, Mode.GUIDED, Mode.AUTO], names
+    assert modes[2][2] == 1
+    assert [s for _, s in stages][:4] == [Stage.WATCHING, Stage.TAKING, Stage.AVOIDING, Stage.HANDING_BACK]
+    assert stages[-1][1] == Stage.WATCHING
+    assert fc.reached == [0, 1, 2], fc.reached  # turn points 1-3 reached after the hand-back
+    assert cpa >= D_B
+    assert companion.takeover.setpoints_sent > 20
+    assert fc.rejected["setpoint_not_guided"] == 0
+    # The FC's time_boot_ms is the vehicle's clock (the simulation's here), so the tracker's steps are.
+    assert abs(companion.view.attitude_stamp_s - loop.runner.sim.t_s) < 0.5
