@@ -281,6 +281,9 @@ class AutopilotApp:
         for msg, channel in self.router.poll():
             kind = msg.get_type()
             self.gcs.heard(msg, now, commanders, self.core)
+            if getattr(msg, "target_component", 0) not in (0, self.config.vehicle.component_id):
+                self._reject("other_component")  # a companion's (the router forwarded it)
+                continue
             if (refused := commanders.refuse(msg)) is not None:
                 self._reject("not_a_commander")
                 for ack in refused:

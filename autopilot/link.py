@@ -74,7 +74,12 @@ class Router:
                     self.dropped["own_id"] += 1  # a loop, or someone using our identity
                     continue
                 target = getattr(msg, "target_system", 0)
-                if target != self.system_id and ep.spec in self.forwarding:
+                # Another system's, or another component of ours (a companion, as component 196).
+                other = target != self.system_id or getattr(msg, "target_component", 0) not in (
+                    0,
+                    self.component_id,
+                )
+                if other and ep.spec in self.forwarding:
                     if never_forwarded(msg):
                         self.dropped["not_forwarded"] += 1
                     else:

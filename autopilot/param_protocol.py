@@ -33,6 +33,8 @@ def handle_param(msg: Any, config: AutopilotConfig) -> ParamOutcome:
     kind = msg.get_type()
     if getattr(msg, "target_system", config.vehicle.system_id) != config.vehicle.system_id:
         return out
+    if getattr(msg, "target_component", 0) not in (0, config.vehicle.component_id):
+        return out  # another component of our system's (a companion's), forwarded to it
     if kind == "PARAM_REQUEST_LIST":
         out.to_sender = [parameters.param_value(config, i) for i in range(len(parameters.PARAMS))]
     elif kind == "PARAM_REQUEST_READ":

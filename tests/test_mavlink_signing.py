@@ -269,6 +269,19 @@ def test_b7_reboot_serial_and_ftp_never_forwarded(link):
     assert len(link.forwarded()) == 1  # forwarding itself works
 
 
+def test_a_message_for_another_component_of_ours_is_forwarded_and_one_for_us_is_not(link):
+    """A ground station's PARAM_SET for a companion (component 196 of our system) goes on to it, as
+    ArduPilot routes by component; one for our own component stays here."""
+    c = codec()
+    for comp in (196, 1):
+        msg = mavlink.MAVLink_param_set_message(1, comp, b"AVD_ENABLE", 1.0, mavlink.MAV_PARAM_TYPE_INT32)
+        assert len(link.send(msg.pack(c))) == 1  # ours to see either way (the core checks the component)
+        c.seq = (c.seq + 1) % 256
+    time.sleep(0.01)
+    got = [m for raw in link.forwarded() for m in mavlink.MAVLink(None).parse_buffer(raw) or []]
+    assert [m.target_component for m in got] == [196]
+
+
 def test_forwarding_is_off_unless_configured(tmp_path):
     lk = Link(tmp_path, forward=False)
     try:

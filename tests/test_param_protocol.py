@@ -39,6 +39,14 @@ def test_another_systems_params_are_left_alone():
     assert out.config is config and not out.to_all and out.rejected is None
 
 
+def test_another_components_params_are_left_alone():
+    """A PARAM_SET for a companion (component 196 of our system) is its, not ours."""
+    msg = mavlink.MAVLink_param_set_message(1, 196, b"AVD_DB", 30.0, mavlink.MAV_PARAM_TYPE_REAL32)
+    out = handle_param(msg, AutopilotConfig())
+    assert out.config.avoidance.safe_distance_m == AutopilotConfig().avoidance.safe_distance_m
+    assert out.to_all == [] and out.to_sender == []
+
+
 def test_the_list_is_every_param_to_the_sender_and_a_read_by_name_one():
     config = AutopilotConfig()
     listed = handle_param(mavlink.MAVLink_param_request_list_message(1, 1), config).to_sender
