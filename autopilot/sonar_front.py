@@ -44,6 +44,11 @@ class SonarFront:
     _announced: set[int] = field(default_factory=set)
     _swept: int = 0  # sweeps completed
 
+    @property
+    def swept(self) -> int:
+        """Sweeps completed since start."""
+        return self._swept
+
     def step(self, own: OwnShip, core: VehicleCore, c: SonarSection, reject: Callable[[str], None]) -> None:
         """Poll the sonar; at a sweep's end, track; then give ``core`` the contacts predicted to now."""
         if self.client is None:

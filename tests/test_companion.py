@@ -120,7 +120,8 @@ def test_takeover_streams_velocity_and_heading_then_resumes_the_mission_at_its_i
         and out[0].seq == 2
         and out[1].param2 == Mode.AUTO
     )
-    assert t.stage == Stage.HANDING_BACK
+    assert t.stage == Stage.HANDING_BACK and len(out) == 2  # no setpoint once AUTO is asked for
+    assert t.step(1.5, v, TRACK, SP, 2, True) == []
     t.on_ack(ack(), v)
     assert t.stage == Stage.WATCHING and v.mode == Mode.AUTO
     assert t.step(1.2, v, TRACK, SP, 2, True) == []
@@ -174,3 +175,45 @@ def test_the_companion_heartbeat_is_an_onboard_controllers():
     # The FC's view ignores an onboard controller's heartbeat even on the FC's own ids.
     v = FcView()
     assert not v.update(from_fc(hb), 0.0) and v.mode is None
+
+
+def test_avd_enable_to_component_196_stands_the_companion_down_and_up_over_udp(tmp_path):
+    """The operator's switch: PARAM_SET AVD_ENABLE to 1:196 over a real socket; one for the FC (1:1)
+    is not the companion's."""
+    import socket
+    import time
+
+    from autopilot.config import AutopilotConfig, CompanionSection, SonarSection
+    from ukwial.runtime import build_companion
+    from ukwial.stack import free_port
+
+    port = free_port()
+    config = AutopilotConfig(
+        companion=CompanionSection(fc=f"udpin:127.0.0.1:{port}"), sonar=SonarSection(enabled=False)
+    )
+    app = build_companion(config, state_dir=tmp_path)
+    gcs = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+
+    def param_set(value: float, component: int) -> None:
+        msg = mavlink.MAVLink_param_set_message(
+            1, component, b"AVD_ENABLE", value, mavlink.MAV_PARAM_TYPE_INT32
+        )
+        tx.sendto(msg.pack(gcs), ("127.0.0.1", port))
+        time.sleep(0.01)
+        app.spin_once(idle_s=0.0)
+
+    try:
+        param_set(0.0, 1)
+        assert app.config.avoidance.enabled
+        app.takeover.stage, app.takeover.stand_down = Stage.AVOIDING, False
+        app.takeover.operator_override("mode 16 set by the operator")
+        app.spin_once(idle_s=0.0)
+        app.spin_once(idle_s=0.0)
+        assert app.takeover.stage == Stage.STOOD_DOWN and not app.config.avoidance.enabled
+        param_set(1.0, 196)
+        assert app.config.avoidance.enabled and app.takeover.stage == Stage.WATCHING
+        assert app.shadow.params.avoidance.enabled
+    finally:
+        tx.close()
+        app.close()

@@ -20,6 +20,7 @@ def write(tmp_path: Path, text: str) -> Path:
 
 def test_shipped_files_load():
     AutopilotConfig.load(ROOT / "deploy" / "vehicle.toml")
+    assert AutopilotConfig.load(ROOT / "deploy" / "companion.toml").companion.component_id == 196
     Scenario.load(packaged_scenario("box"))
     VehicleModel.load()
 
@@ -37,6 +38,8 @@ def test_shipped_files_load():
         ("[vehicle]\nsystem_id = 0\n", "1..255"),
         ("[control\n", "not valid TOML"),
         ("[navigation]\naccel_noise_mps2 = nan\n", "finite"),
+        ("[companion]\ncomponent_id = 0\n", "1..255"),
+        ("[companion]\nsetpoint_rate_hz = 0.2\n", "setpoint_rate_hz"),
     ],
 )
 def test_broken_autopilot_config_is_a_clear_error(tmp_path, text, fragment):

@@ -122,8 +122,17 @@ def _cmd_companion(args: argparse.Namespace) -> int:
         app.run(should_stop=stop)
     finally:
         app.close()
+    import numpy as np
+
+    lat = app.sweep_to_setpoint_s
+    p50, p99 = np.percentile(lat, [50, 99]) * 1e3 if lat else (float("nan"), float("nan"))
     log.info(
-        "companion stopped: %d setpoints sent, stage %s", app.takeover.setpoints_sent, app.takeover.stage
+        "companion stopped: %d setpoints sent, stage %s; sweep end to setpoint: %d, p50 %.1f ms, p99 %.1f ms",
+        app.takeover.setpoints_sent,
+        app.takeover.stage,
+        len(lat),
+        p50,
+        p99,
     )
     return 0
 

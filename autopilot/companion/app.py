@@ -40,6 +40,7 @@ log = logging.getLogger(__name__)
 
 # What the companion asks the FC to stream (Hz), by MAV_CMD_SET_MESSAGE_INTERVAL.
 STREAMS_HZ = {"ATTITUDE": 20.0, "LOCAL_POSITION_NED": 10.0, "MISSION_CURRENT": 1.0, "HOME_POSITION": 0.5}
+SETPOINT = "SET_POSITION_TARGET_LOCAL_NED"
 SHADOW_PERIOD_S = 0.05  # the shadow's cycle, on the companion's clock
 # The shadow's own mode changes and turn points are the FC's to announce, not ours.
 SHADOW_QUIET = ("Mode ", "Armed", "Disarmed", "Reached turn point", "Track complete", "Navigation lost")
@@ -67,10 +68,16 @@ class CompanionApp:
     _next_request_s: float = 0.0
     _heard: dict[str, float] = field(default_factory=dict)  # message name -> companion clock
     _seq_synced: int | None = None
+    # From a sweep's end to the next setpoint sent while the takeover flies the FC (companion clock).
+    sweep_to_setpoint_s: list[float] = field(default_factory=list)
+    _sweep_end_s: float | None = None
     _total: int | None = None
 
     def __post_init__(self) -> None:
         c = self.config.companion
+        # Our parameters (AVD_ENABLE and the rest) answer as component 196 of the FC's system.
+        ids = dataclasses.replace(self.config.vehicle, system_id=c.fc_system_id, component_id=c.component_id)
+        self.config = dataclasses.replace(self.config, vehicle=ids)
         self.shadow = VehicleCore(self.config.core_params(), [])
         self.view = FcView(c.fc_system_id, c.fc_component_id)
         self.download = MissionDownload(c.fc_system_id, c.fc_component_id)
@@ -90,19 +97,23 @@ class CompanionApp:
 
     # ---- the loop -----------------------------------------------------------------------------
     def spin_once(self, idle_s: float = 0.005) -> None:
+        """Everything pending, then a pause of ``idle_s``."""
         now = self.clock()
         got = self.router.poll()
         for msg, _ in got:
             self._handle(msg, now)
         own = self.view.own_ship(now, self.config.companion.position_timeout_s)
         if own is not None:
+            swept = self.sonar_front.swept
             self.sonar_front.step(own, self.shadow, self.config.sonar, self._reject)
+            if self.sonar_front.swept != swept:
+                self._sweep_end_s = now
             if now >= self._next_cycle_s:
                 self._next_cycle_s = now + SHADOW_PERIOD_S
                 self._cycle(own, now)
         self._periodic(now, own)
-        if not got and idle_s > 0:
-            time.sleep(idle_s)
+        if idle_s > 0:
+            time.sleep(idle_s)  # never a busy loop: on a vehicle, and in one-CPU SITL, it starves the rest
 
     def run(self, should_stop: Callable[[], bool] = lambda: False) -> None:
         while not should_stop():
@@ -112,8 +123,11 @@ class CompanionApp:
         self.rejected[reason] += 1
 
     def _cycle(self, own: OwnShip, now: float) -> None:
-        if self.takeover.flying and not own.healthy:
-            self.takeover.position_lost()  # the shadow waits, its manoeuvre kept, for the position
+        if not own.healthy:
+            # The shadow waits, its state kept, for the position: a second's gap in LOCAL_POSITION_NED
+            # would otherwise end its AUTO (and restart its avoidance) or its manoeuvre.
+            if self.takeover.flying:
+                self.takeover.position_lost()
             return
         self._sync_shadow(own)
         if self._planner is not None:
@@ -126,8 +140,9 @@ class CompanionApp:
         resume = self.waypoint_seqs[index] if index is not None and index < len(self.waypoint_seqs) else None
         msgs = self.takeover.step(now, self.view, out.avoidance, out.setpoint, resume, own.healthy)
         self._to_fc(msgs)
-        if self.takeover.stand_down and self.config.avoidance.enabled:
-            self._set_enabled(False)
+        if self._sweep_end_s is not None and any(m.get_type() == SETPOINT for m in msgs):
+            self.sweep_to_setpoint_s.append(self.clock() - self._sweep_end_s)
+            self._sweep_end_s = None
 
     def _sync_shadow(self, own: OwnShip) -> None:
         """The shadow flies what the FC flies: AUTO on its mission at its current item while the FC is
@@ -135,7 +150,7 @@ class CompanionApp:
         if self.takeover.flying:
             return
         v = self.view
-        want_auto = v.mode == Mode.AUTO and v.armed and own.healthy and bool(self.shadow.track)
+        want_auto = v.mode == Mode.AUTO and v.armed and bool(self.shadow.track)
         if not want_auto:
             if self.shadow.mode != Mode.MANUAL:
                 self.shadow.set_mode(Mode.MANUAL)
@@ -215,6 +230,8 @@ class CompanionApp:
 
     # ---- MAVLink out --------------------------------------------------------------------------
     def _periodic(self, now: float, own: OwnShip | None) -> None:
+        if self.takeover.stand_down and self.config.avoidance.enabled:
+            self._set_enabled(False)  # AVD_ENABLE off until the operator sets it again
         self._to_fc(self.download.tick(now))
         for severity, text in self.shadow.take_events():
             if not text.startswith(SHADOW_QUIET):

@@ -165,15 +165,16 @@ class Takeover:
             fc = (view.system_id, view.component_id)
             out.append(mavlink.MAVLink_mission_set_current_message(*fc, self._resume_seq))
             out.append(self._mode(view, Mode.AUTO, now_s))
+            return out  # AUTO asked for: a setpoint now would only be refused outside GUIDED
         elif self.stage == Stage.HANDING_BACK:
             if view.mode == Mode.AUTO:
                 self.stage = Stage.WATCHING  # the ACK was lost; the heartbeat says AUTO
-                return out
-            if now_s - self._asked_s >= self.mode_retry_s:
+            elif now_s - self._asked_s >= self.mode_retry_s:
                 if self._requests >= self.max_mode_requests:
                     self._give_up("AUTO not confirmed")
                     return out
                 out.append(self._mode(view, Mode.AUTO, now_s))
+            return out
         # Within a tenth of the period: a send due on a cycle boundary is not put off a whole cycle.
         if setpoint is not None and now_s - self._sent_s >= 0.9 * self.setpoint_period_s:
             self._sent_s = now_s
