@@ -33,8 +33,10 @@ class Stack:
     scenario: Path
     config: Path = ROOT / "deploy" / "vehicle.toml"
     track_from_scenario: bool = True
+    autopilot_args: list[str] = field(default_factory=list)  # more of ``ukwial autopilot``'s options
     sitl: subprocess.Popen[bytes] | None = None
     autopilot: subprocess.Popen[bytes] | None = None
+    companion: subprocess.Popen[bytes] | None = None
     gcs: GroundStation | None = None
     truth_path: Path = field(init=False)
     dvl: str = field(init=False)
@@ -54,7 +56,8 @@ class Stack:
                 [sys.executable, "-m", "ukwial.cli", *args], cwd=ROOT, stdout=log, stderr=subprocess.STDOUT
             )
 
-    def start(self, connect_timeout_s: float = 60.0) -> GroundStation:
+    def start(self, connect_timeout_s: float = 180.0) -> GroundStation:
+        # Under user-mode Linux a cold start of the two processes' imports has taken 75-90 s.
         clock = "--lockstep" if self.lockstep else "--realtime"
         self.sitl = self._spawn(
             [
@@ -73,7 +76,7 @@ class Stack:
             ],
             "sitl.log",
         )
-        self.start_autopilot()
+        self.start_autopilot(self.autopilot_args)
         self.gcs = GroundStation(self.mav_port)
         self.gcs.connect(connect_timeout_s)
         return self.gcs
@@ -99,6 +102,23 @@ class Stack:
                 *(extra or []),
             ],
             "autopilot.log",
+        )
+
+    def start_companion(self, config: Path, fc: str) -> None:
+        """``ukwial companion`` on the SITL's sonar, steering the autopilot (as the FC) at ``fc``."""
+        self.companion = self._spawn(
+            [
+                "companion",
+                "--config",
+                str(config),
+                "--fc",
+                fc,
+                "--sonar",
+                self.sonar,
+                "--state-dir",
+                str(self.workdir / "companion"),
+            ],
+            "companion.log",
         )
 
     def truth(self) -> list[dict[str, Any]]:
@@ -147,17 +167,17 @@ class Stack:
 
     def logs(self) -> str:
         parts = []
-        for name in ("sitl.log", "autopilot.log"):
+        for name in ("sitl.log", "autopilot.log", "companion.log"):
             p = self.workdir / name
             if p.exists():
                 parts.append(f"--- {name}\n" + p.read_text()[-3000:])
         return "\n".join(parts)
 
     def stop(self) -> None:
-        for p in (self.autopilot, self.sitl):
+        for p in (self.companion, self.autopilot, self.sitl):
             if p is not None and p.poll() is None:
                 p.send_signal(signal.SIGTERM)
-        for p in (self.autopilot, self.sitl):
+        for p in (self.companion, self.autopilot, self.sitl):
             if p is not None:
                 try:
                     p.wait(timeout=10)

@@ -96,7 +96,7 @@ class CompanionApp:
             self.router.send(m)
 
     # ---- the loop -----------------------------------------------------------------------------
-    def spin_once(self, idle_s: float = 0.005) -> None:
+    def spin_once(self, idle_s: float = 0.01) -> None:
         """Everything pending, then a pause of ``idle_s``."""
         now = self.clock()
         got = self.router.poll()

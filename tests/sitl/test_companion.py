@@ -1,0 +1,118 @@
+"""Companion mode over vcan0 and real MAVLink sockets, every part its own process: ``ukwial sitl`` ->
+vcan0 -> ``ukwial autopilot`` (standing in for ArduSub as the FC, its own avoidance and sonar off) <-
+MAVLink over 127.0.0.1 <- ``ukwial companion`` <- the SITL's Ping360-protocol sonar over UDP."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import tomllib
+from pathlib import Path
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from autopilot.modes import Mode
+from ukwial.stack import ROOT, free_port
+
+P1 = ROOT / "sitl" / "scenarios" / "p1.toml"
+D_B = 25.0
+# Three items: the encounter on leg 1, and the hand-back before its end, so every item is reached.
+TRACK = [[250.0, 0.0], [265.0, 0.0], [265.0, 15.0]]
+
+
+def _scenario(tmp_path: Path) -> Path:
+    """P1 joined 40 s in (both 40 m on along their courses: the same encounter, 40 s less to wait)."""
+    text = P1.read_text().replace("points = [[400.0, 0.0]]", f"points = {TRACK}")
+    text = text.replace("[vehicle]\nnorth_m = 0.0", "[vehicle]\nnorth_m = 40.0")
+    text = text.replace("east_m = 141.42\ncourse_deg", "east_m = 101.42\ncourse_deg")
+    path = tmp_path / "p1-mission.toml"
+    path.write_text(text.replace("duration_s = 480.0", "duration_s = 380.0"))
+    scenario = tomllib.loads(path.read_text())
+    assert scenario["track"]["points"] == TRACK and scenario["vehicle"]["north_m"] == 40.0
+    assert scenario["contacts"][0]["east_m"] == 101.42
+    return path
+
+
+def _own(s) -> tuple[float, float]:
+    return s["own"]["north_m"], s["own"]["east_m"]
+
+
+def _to_segment(p, a, b) -> float:
+    (pn, pe), (an, ae), (bn, be) = p, a, b
+    dn, de = bn - an, be - ae
+    k = max(0.0, min(1.0, ((pn - an) * dn + (pe - ae) * de) / (dn * dn + de * de)))
+    return math.hypot(pn - an - k * dn, pe - ae - k * de)
+
+
+def _distance(s) -> float:
+    own, c = s["own"], s["contacts"][0]
+    return math.hypot(c["north_m"] - own["north_m"], c["east_m"] - own["east_m"])
+
+
+# Three processes on user-mode Linux's one CPU and a 3-item mission: 440 s at x0.9; this machine at
+# its slowest (half its CPU stolen by the host) ran it at x0.2.
+@pytest.mark.timeout(1200)
+def test_companion_flies_the_fc_in_guided_for_p1_and_the_mission_resumes_at_its_item(stack_factory, tmp_path):
+    stack = stack_factory(lockstep=True, scenario=_scenario(tmp_path))
+    link = f"udpin:127.0.0.1:{free_port()}"
+    gcs_link = f"udpin:127.0.0.1:{stack.mav_port}"
+    # The FC forwards between the ground station's link and the companion's, as ArduSub routes.
+    stack.autopilot_args = ["--mavlink", link, "--forward", link, "--forward", gcs_link]
+    stack.config = tmp_path / "fc.toml"
+    stack.config.write_text(
+        '[avoidance]\nenabled = false\n[sonar]\nenabled = false\n[mavlink]\ntrusted = ["1:196"]\n'
+    )
+    companion = tmp_path / "companion.toml"
+    companion.write_text(f"[avoidance]\nsafe_distance_m = {D_B}\n")
+    gcs = stack.start()
+    stack.start_companion(companion, link.replace("udpin", "udpout"))
+    stack.wait_sim_time(3.0, 60)
+    for _ in range(20):
+        if gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mavlink.MAV_RESULT_ACCEPTED:
+            break
+        stack.wait_sim_time(stack.sim_time() + 0.5, 30)
+    assert gcs.command(mavlink.MAV_CMD_DO_SET_MODE, 1, Mode.AUTO).result == mavlink.MAV_RESULT_ACCEPTED
+    gcs.wait_for("MISSION_ITEM_REACHED", 1000, lambda m: m.seq == len(TRACK))
+    gcs.drain()
+    truth = stack.truth()
+
+    def of(src: tuple[int, int], kind: str):
+        return [
+            m
+            for m in gcs.seen
+            if m.get_type() == kind
+            and m.get_header().srcSystem == src[0]
+            and m.get_header().srcComponent == src[1]
+        ]
+
+    modes = [int(m.custom_mode) for m in of((1, 1), "HEARTBEAT")]
+    changes = [m for i, m in enumerate(modes) if i == 0 or m != modes[i - 1]]
+    texts = [m.text for m in of((1, 196), "STATUSTEXT")]
+    print("FC modes:", [Mode(m).name for m in changes], "companion:", texts)
+    cpa = min(_distance(s) for s in truth)
+    print(f"CPA {cpa:.1f} m (D_b {D_B})")
+    # The ground station sees the companion (through the FC's routing), its takeover and hand-back.
+    hb = of((1, 196), "HEARTBEAT")
+    assert hb and hb[0].type == mavlink.MAV_TYPE_ONBOARD_CONTROLLER
+    flown = changes[changes.index(Mode.AUTO) :]  # from the ground station's AUTO on (MANUAL before)
+    assert flown[:3] == [Mode.AUTO, Mode.GUIDED, Mode.AUTO], changes
+    assert "Avoidance: taking over in GUIDED" in texts
+    assert "Avoidance: back on track, AUTO at item 1" in texts
+    assert of((1, 196), "AIS_VESSEL") and of((1, 196), "COLLISION")
+    # Every item reached, the first one after the hand-back: the mission resumed at the item active.
+    assert [m.seq for m in of((1, 1), "MISSION_ITEM_REACHED")] == [1, 2, 3]
+    assert cpa >= D_B
+    # It left the track to pass, and the FC flew legs 2 and 3 on it after: from turn point 1 on,
+    # within 2.5 m of them (the onboard encounter test's tolerance at its track's end).
+    assert max(abs(s["own"]["east_m"]) for s in truth) > D_B / 4
+    at = next(i for i, s in enumerate(truth) if math.dist(_own(s), TRACK[0]) < 2.5)
+    off = max(min(_to_segment(_own(s), a, b) for a, b in itertools.pairwise(TRACK)) for s in truth[at:])
+    print(f"legs 2-3: at most {off:.2f} m off the track")
+    assert off < 2.5
+    # Sweep in to setpoint out, measured by the companion and logged as it stops.
+    stack.stop()
+    (line,) = [ln for ln in (stack.workdir / "companion.log").read_text().splitlines() if "stopped" in ln]
+    print(line)
+    count = int(line.split("sweep end to setpoint: ")[1].split(",")[0])
+    assert count >= 5 and "nan" not in line
