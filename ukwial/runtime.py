@@ -83,17 +83,7 @@ def build_autopilot(
         forwarding=frozenset(m.forward),
     )
     port_can = DroneCANPort(open_bus(can), config.vehicle.node_id)
-    sonar = None
-    if config.sonar.enabled:
-        s_host, s_port = parse_host_port(config.sonar.address, "sonar.address")
-        sonar = Ping360Client(s_host, s_port, config.sonar.scan_profile())
-    contact_log = (
-        JsonLinesWriter(
-            state / "logs" / "contacts.jsonl", int(config.sonar.contact_log_max_mb * 1e6), m.tlog_keep
-        )
-        if sonar is not None and config.sonar.contact_log
-        else None
-    )
+    sonar, contact_log = _sonar(config, state)
     return AutopilotApp(
         config,
         port_can,
@@ -106,6 +96,18 @@ def build_autopilot(
     )
 
 
+def _sonar(config: AutopilotConfig, state: Path) -> tuple[Ping360Client | None, JsonLinesWriter | None]:
+    """The Ping360 client of ``[sonar]`` (None when it is off) and the contact log beside it."""
+    if not config.sonar.enabled:
+        return None, None
+    host, port = parse_host_port(config.sonar.address, "sonar.address")
+    sonar = Ping360Client(host, port, config.sonar.scan_profile())
+    if not config.sonar.contact_log:
+        return sonar, None
+    size = int(config.sonar.contact_log_max_mb * 1e6)
+    return sonar, JsonLinesWriter(state / "logs" / "contacts.jsonl", size, config.mavlink.tlog_keep)
+
+
 def build_companion(config: AutopilotConfig, *, state_dir: Path | None = None) -> CompanionApp:
     """``ukwial companion``: the FC link first, then the ground stations heard directly; the sonar."""
     c, m = config.companion, config.mavlink
@@ -116,17 +118,7 @@ def build_companion(config: AutopilotConfig, *, state_dir: Path | None = None) -
     key = load_key(os.path.expanduser(m.signing_key)) if m.signing_key else None
     signing = Signing(key, store=state / "companion_signing_timestamp")
     router = Router(endpoints, c.fc_system_id, c.component_id, signing=signing)
-    sonar = None
-    if config.sonar.enabled:
-        s_host, s_port = parse_host_port(config.sonar.address, "sonar.address")
-        sonar = Ping360Client(s_host, s_port, config.sonar.scan_profile())
-    contact_log = (
-        JsonLinesWriter(
-            state / "logs" / "contacts.jsonl", int(config.sonar.contact_log_max_mb * 1e6), m.tlog_keep
-        )
-        if sonar is not None and config.sonar.contact_log
-        else None
-    )
+    sonar, contact_log = _sonar(config, state)
     return CompanionApp(config, router, sonar=sonar, contact_log=contact_log)
 
 

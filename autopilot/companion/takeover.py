@@ -68,6 +68,15 @@ class Takeover:
             0,
         )
 
+    def _ask_again(self, view: FcView, mode: Mode, now_s: float) -> list[Any]:
+        """The mode asked for, again after ``mode_retry_s``; standing down after the last try."""
+        if now_s - self._asked_s < self.mode_retry_s:
+            return []
+        if self._requests >= self.max_mode_requests:
+            self._give_up(f"{mode.name} not confirmed")
+            return []
+        return [self._mode(view, mode, now_s)]
+
     def on_ack(self, msg: Any, view: FcView) -> None:
         """A COMMAND_ACK of the FC for one of our mode requests. Accepted, the FC is in that mode now:
         its next HEARTBEAT will say so, and one that says otherwise is the operator's doing."""
@@ -141,16 +150,9 @@ class Takeover:
             if view.mode not in (Mode.AUTO, Mode.GUIDED):
                 self._give_up(f"mode {view.mode} set by the operator")
                 return out
-            if view.mode == Mode.GUIDED:
-                self.stage = Stage.AVOIDING  # the ACK was lost; the heartbeat says GUIDED
-            elif now_s - self._asked_s >= self.mode_retry_s:
-                if self._requests >= self.max_mode_requests:
-                    self._give_up("GUIDED not confirmed")
-                    return out
-                out.append(self._mode(view, Mode.GUIDED, now_s))
-                return out
-            else:
-                return out
+            if view.mode != Mode.GUIDED:
+                return self._ask_again(view, Mode.GUIDED, now_s)
+            self.stage = Stage.AVOIDING  # the ACK was lost; the heartbeat says GUIDED
         if self.stage == Stage.AVOIDING and view.mode != Mode.GUIDED:
             self._give_up(f"mode {view.mode} set by the operator")
             return out
@@ -169,12 +171,8 @@ class Takeover:
         elif self.stage == Stage.HANDING_BACK:
             if view.mode == Mode.AUTO:
                 self.stage = Stage.WATCHING  # the ACK was lost; the heartbeat says AUTO
-            elif now_s - self._asked_s >= self.mode_retry_s:
-                if self._requests >= self.max_mode_requests:
-                    self._give_up("AUTO not confirmed")
-                    return out
-                out.append(self._mode(view, Mode.AUTO, now_s))
-            return out
+                return out
+            return self._ask_again(view, Mode.AUTO, now_s)
         # Within a tenth of the period: a send due on a cycle boundary is not put off a whole cycle.
         if setpoint is not None and now_s - self._sent_s >= 0.9 * self.setpoint_period_s:
             self._sent_s = now_s
