@@ -146,8 +146,7 @@ class AutopilotApp:
         self.rejected[reason] = self.rejected.get(reason, 0) + 1
 
     def _time_boot_ms(self) -> int:
-        # The vehicle's clock (the AHRS's), as ArduPilot's SITL reports simulated time: a companion's
-        # tracker steps on it, in lockstep as on hardware.
+        # The vehicle's (AHRS) clock, as ArduPilot's SITL reports simulated time: a companion steps on it.
         stamp = self.navigator.stamp_s
         return int(stamp * 1000) & 0xFFFFFFFF if stamp is not None else 0
 
