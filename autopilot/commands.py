@@ -85,11 +85,14 @@ def handle(core: VehicleCore, msg: mavlink.MAVLink_message, now_s: float) -> lis
     if kind in ("SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET"):
         if not for_us(core, msg):
             return []
-        if core.mode != Mode.GUIDED:
+        althold = core.mode == Mode.ALT_HOLD and kind == "SET_ATTITUDE_TARGET"
+        if core.mode != Mode.GUIDED and not althold:
             core.rejected["setpoint_not_guided"] += 1
             return []
         try:
             sp = from_mavlink(msg, now_s)
+            if althold and sp.heading_rad is None:
+                raise SetpointError("ALT_HOLD takes an attitude, not a yaw rate alone")
         except SetpointError as err:
             core.rejected["bad_setpoint"] += 1
             log.debug("setpoint rejected: %s", err)

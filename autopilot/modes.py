@@ -12,6 +12,7 @@ from enum import IntEnum
 
 class Mode(IntEnum):
     STABILIZE = 0
+    ALT_HOLD = 2
     AUTO = 3
     GUIDED = 4
     POSHOLD = 16
@@ -29,6 +30,7 @@ class ModeInfo:
 MODES: dict[Mode, ModeInfo] = {
     Mode.MANUAL: ModeInfo(False, False, False, "pilot wrench from MANUAL_CONTROL, no stabilisation"),
     Mode.STABILIZE: ModeInfo(True, False, False, "heading hold; pilot surge and sway"),
+    Mode.ALT_HOLD: ModeInfo(True, False, False, "as STABILIZE; heading from SET_ATTITUDE_TARGET (5 s)"),
     Mode.POSHOLD: ModeInfo(True, True, False, "hold position and heading"),
     Mode.AUTO: ModeInfo(True, True, True, "follow the preset track (line-of-sight guidance)"),
     Mode.GUIDED: ModeInfo(True, True, False, "follow external setpoints; hold when they time out"),

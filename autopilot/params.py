@@ -86,6 +86,15 @@ PARAMS: tuple[ParamSpec, ...] = (
         "GUIDED attitude timeout, s",
     ),
     ParamSpec(
+        "FS_ALTH_ATT_TO",
+        "failsafe",
+        "althold_attitude_timeout_s",
+        REAL32,
+        0.1,
+        60,
+        "ALT_HOLD attitude target timeout, s",
+    ),
+    ParamSpec(
         "FS_PILOT_TIMEOUT", "failsafe", "pilot_input_timeout_s", REAL32, 0.1, 60, "pilot input timeout, s"
     ),
     ParamSpec(

@@ -27,6 +27,7 @@ from autopilot.commands import PilotInput
 from autopilot.control import Controller, ControlParams, Demand
 from autopilot.guidance import GuidanceOutput, GuidanceParams, TrackGuidance, leg_geometry
 from autopilot.modes import MODES, Mode
+from autopilot.pilot_modes import pilot_demand
 from autopilot.setpoint import Setpoint, body_velocity
 from autopilot.sonar_steering import sector_centre
 from drivers.thrusters import ESC_COUNT, ThrusterLayout, thrust_to_command
@@ -41,6 +42,7 @@ class FailsafeParams:
     velocity_setpoint_timeout_s: float = 3.0  # ArduSub's GUIDED velocity timeout
     attitude_setpoint_timeout_s: float = 1.0
     pilot_input_timeout_s: float = 1.0
+    althold_attitude_timeout_s: float = 5.0  # ArduSub's ALT_HOLD attitude target
 
     def validate(self) -> None:
         if min(astuple(self)) <= 0:
@@ -355,21 +357,19 @@ class VehicleCore:
                     demand = Demand(demand.surge_mps, demand.sway_mps, self.yaw_target_rad)
         elif self.mode == Mode.POSHOLD:
             demand = self._hold_demand(own)
-        elif self.mode == Mode.STABILIZE:
-            pilot = self._pilot(now_s)
+        elif self.mode in (Mode.STABILIZE, Mode.ALT_HOLD):
             if self.hold is None:
                 self.hold = HoldTarget(own.north_m, own.east_m, own.heading_rad)
-            c = self.params.control
-            if abs(pilot.r) > 0.05:
-                self.hold.heading_rad = own.heading_rad
-                demand = Demand(
-                    pilot.x * c.max_speed_mps,
-                    pilot.y * c.max_speed_mps,
-                    None,
-                    pilot.r * math.radians(c.yaw_rate_limit_dps),
-                )
-            else:
-                demand = Demand(pilot.x * c.max_speed_mps, pilot.y * c.max_speed_mps, self.hold.heading_rad)
+            fs = self.params.failsafe
+            target = self.external if self.mode == Mode.ALT_HOLD else None
+            p = pilot_demand(
+                self._pilot(now_s), self.hold.heading_rad, own.heading_rad, self.params.control,
+                target=target, target_timeout_s=fs.althold_attitude_timeout_s, now_s=now_s,
+            )  # fmt: skip
+            if p.target_expired:
+                self.external = None
+                self.announce("ALT_HOLD: attitude target timeout, holding", mavlink.MAV_SEVERITY_WARNING)
+            self.hold.heading_rad, demand = p.hold_heading_rad, p.demand
         if not self.armed:
             self.controller.reset(own.u_mps, own.v_mps, own.yaw_rate_radps)
             alloc = self.allocator.allocate(np.zeros(3))
