@@ -1,9 +1,6 @@
 """The companion process shell: MAVLink from the FC in, the sonar's sweeps tracked, the shadow avoidance
-run on the FC's mission, and the takeover's messages out; no CAN and no thrusters.
-
-The shadow is a :class:`VehicleCore` that never arms: it runs the same guidance, tracker feed and
-avoidance as ``ukwial autopilot`` on the mission downloaded from the FC, so both deployments decide
-alike; only its setpoints leave the process, and only while the takeover flies the FC.
+(:class:`autopilot.companion.core.CompanionCore`) run on the FC's mission, and the takeover's messages
+out; no CAN and no thrusters.
 """
 
 from __future__ import annotations
@@ -20,13 +17,13 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot import telemetry
 from autopilot.avoidance.types import Command
+from autopilot.companion.core import CompanionCore
 from autopilot.companion.fc_view import FcView
 from autopilot.companion.mission_download import MissionDownload
 from autopilot.companion.takeover import FLYING, Stage, Takeover
 from autopilot.config import AutopilotConfig
 from autopilot.link import Router, message_id
 from autopilot.mission import track_of
-from autopilot.modes import Mode
 from autopilot.param_protocol import handle_param
 from autopilot.plan_worker import PlanWorker
 from autopilot.sonar_front import SonarFront
@@ -53,21 +50,16 @@ class CompanionApp:
     sonar: Ping360Client | None = None
     contact_log: JsonLinesWriter | None = None
     clock: Callable[[], float] = time.monotonic
-    shadow: VehicleCore = field(init=False)
-    view: FcView = field(init=False)
+    core: CompanionCore = field(init=False)
     download: MissionDownload = field(init=False)
-    takeover: Takeover = field(init=False)
     sonar_front: SonarFront = field(init=False)
     rejected: Counter[str] = field(default_factory=Counter)
-    last_cycle: CycleOutput | None = None
-    waypoint_seqs: list[int] = field(default_factory=list)  # mission seq of each turn point
     _planner: PlanWorker | None = None
     _next_cycle_s: float = 0.0
     _next_heartbeat_s: float = 0.0
     _next_report_s: float = 0.0
     _next_request_s: float = 0.0
     _heard: dict[str, float] = field(default_factory=dict)  # message name -> companion clock
-    _seq_synced: int | None = None
     # From a sweep's end to the next setpoint sent while the takeover flies the FC (companion clock).
     sweep_to_setpoint_s: list[float] = field(default_factory=list)
     _sweep_end_s: float | None = None
@@ -78,10 +70,10 @@ class CompanionApp:
         # Our parameters (AVD_ENABLE and the rest) answer as component 196 of the FC's system.
         ids = dataclasses.replace(self.config.vehicle, system_id=c.fc_system_id, component_id=c.component_id)
         self.config = dataclasses.replace(self.config, vehicle=ids)
-        self.shadow = VehicleCore(self.config.core_params(), [])
-        self.view = FcView(c.fc_system_id, c.fc_component_id)
+        view = FcView(c.fc_system_id, c.fc_component_id)
+        takeover = Takeover(setpoint_period_s=1.0 / c.setpoint_rate_hz)
+        self.core = CompanionCore(self.config.core_params(), view, takeover, c.component_id)
         self.download = MissionDownload(c.fc_system_id, c.fc_component_id)
-        self.takeover = Takeover(setpoint_period_s=1.0 / c.setpoint_rate_hz)
         self.sonar_front = SonarFront(Tracker(self.config.tracker), self.sonar, self.contact_log)
         if self.config.avoidance.background_planning:
             self._planner = PlanWorker()
@@ -90,6 +82,26 @@ class CompanionApp:
     @property
     def contacts(self) -> list[Any]:
         return self.sonar_front.contacts
+
+    @property
+    def shadow(self) -> VehicleCore:
+        return self.core.shadow
+
+    @property
+    def view(self) -> FcView:
+        return self.core.view
+
+    @property
+    def takeover(self) -> Takeover:
+        return self.core.takeover
+
+    @property
+    def last_cycle(self) -> CycleOutput | None:
+        return self.core.last_cycle
+
+    @property
+    def waypoint_seqs(self) -> list[int]:
+        return self.core.waypoint_seqs
 
     def _to_fc(self, msgs: list[Any]) -> None:
         for m in msgs:
@@ -123,56 +135,19 @@ class CompanionApp:
         self.rejected[reason] += 1
 
     def _cycle(self, own: OwnShip, now: float) -> None:
-        if not own.healthy:
-            # The shadow waits, its state kept, for the position: a second's gap in LOCAL_POSITION_NED
-            # would otherwise end its AUTO (and restart its avoidance) or its manoeuvre.
-            if self.takeover.flying:
-                self.takeover.position_lost()
-            return
-        self._sync_shadow(own)
-        if self._planner is not None:
-            self._planner.pump(self.shadow.avoidance)
-        out = self.shadow.step(own, own.stamp_s)
-        if self._planner is not None:
-            self._planner.pump(self.shadow.avoidance)
-        self.last_cycle = out
-        index = self.shadow.active_index
-        resume = self.waypoint_seqs[index] if index is not None and index < len(self.waypoint_seqs) else None
-        msgs = self.takeover.step(now, self.view, out.avoidance, out.setpoint, resume, own.healthy)
+        planner = self._planner
+        pump = (lambda: planner.pump(self.shadow.avoidance)) if planner is not None else (lambda: None)
+        msgs = self.core.cycle(own, now, pump)
         self._to_fc(msgs)
         if self._sweep_end_s is not None and any(m.get_type() == SETPOINT for m in msgs):
             self.sweep_to_setpoint_s.append(self.clock() - self._sweep_end_s)
             self._sweep_end_s = None
 
-    def _sync_shadow(self, own: OwnShip) -> None:
-        """The shadow flies what the FC flies: AUTO on its mission at its current item while the FC is
-        in AUTO, and stays in AUTO while the takeover flies the FC; otherwise it watches only."""
-        if self.takeover.flying:
-            return
-        v = self.view
-        want_auto = v.mode == Mode.AUTO and v.armed and bool(self.shadow.track)
-        if not want_auto:
-            if self.shadow.mode != Mode.MANUAL:
-                self.shadow.set_mode(Mode.MANUAL)
-            self._seq_synced = None
-            return
-        if self.shadow.own is None:
-            return  # the first step gives it the own ship
-        if self.shadow.mode != Mode.AUTO:
-            self.shadow.set_mode(Mode.AUTO)
-            self._seq_synced = None
-        seq = self.view.current_seq
-        if seq is not None and seq != self._seq_synced:
-            later = [k for k, s in enumerate(self.waypoint_seqs) if s >= seq]
-            if later:
-                self.shadow.set_current(later[0])
-            self._seq_synced = seq
-
     # ---- MAVLink in ---------------------------------------------------------------------------
     def _handle(self, msg: Any, now: float) -> None:
         kind = msg.get_type()
         c = self.config.companion
-        if self.view.update(msg, now):
+        if self.core.take(msg, now):
             self._heard[kind] = now
             if kind == "MISSION_CURRENT" and self.view.mission_total != self._total:
                 self._total = self.view.mission_total
@@ -186,8 +161,6 @@ class CompanionApp:
             if kind.startswith("MISSION_"):
                 self._to_fc(self.download.handle(msg, now))
                 self._apply_mission()
-            elif kind == "COMMAND_ACK" and getattr(msg, "target_component", 0) == c.component_id:
-                self.takeover.on_ack(msg, self.view)
             return
         if kind == "MANUAL_CONTROL" and getattr(msg, "target", 0) == c.fc_system_id:
             self.takeover.operator_override("pilot input")
@@ -200,10 +173,7 @@ class CompanionApp:
             return
         seqs = [i.seq for i in items[1:] if i.command == mavlink.MAV_CMD_NAV_WAYPOINT]
         track = track_of(items, origin)
-        if track != self.shadow.track or seqs != self.waypoint_seqs:
-            self.waypoint_seqs = seqs
-            self.shadow.set_track(track)
-            self._seq_synced = None
+        if self.core.set_mission(track, seqs):
             log.info("mission from the FC: %d turn points", len(track))
 
     def _param(self, msg: Any) -> None:
