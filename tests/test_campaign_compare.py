@@ -58,3 +58,26 @@ def test_a_bearing_rounded_to_360_falls_in_the_first_bin():
     row = _row(0, "head_on", 30.0, 25.0, True, 40.0)
     row["start_bearing_deg"] = {"1": 360.0}
     assert list(confirmed_in_time([row])) == ["000-030"]
+
+
+def test_an_onboard_and_a_companion_campaign_feed_beside_feed(tmp_path):
+    onboard = [_row(0, "abeam", 30.0, 25.0, True, 40.0, loss=10.0), _row(1, "abeam", 24.0, 25.0, True, 40.0)]
+    companion = [
+        _row(0, "abeam", 21.0, 25.0, True, 40.0, loss=12.0),
+        _row(1, "abeam", 24.0, 25.0, True, 40.0),
+    ]
+    link = {"setpoint_rate_hz": 10.0, "latency_s": 0.1, "loss": 0.0}
+    for name, rows, extra in (("on", onboard, {}), ("co", companion, {"feed": "companion", "link": link})):
+        (tmp_path / name).mkdir()
+        summary = {**summarise(rows), **extra}
+        (tmp_path / name / "campaign.json").write_text(strict_json.dumps({"summary": summary, "runs": rows}))
+    text = compare([tmp_path / "on", tmp_path / "co"])
+    assert (
+        "| on (seeds 0-1) | on board | 2 | 100.00 % | +0.00 | 10.0 / 10.0 / 10.0 s | +0.0 % / +0.0 % | 0 |"
+        in text
+    )
+    # Seed 0 fell to 21 m of 25 (0.84 D_b): one verdict differs, and 50 points of runs at 0.9 D_b.
+    assert (
+        "| co (seeds 0-1) | companion, 10 Hz, 100 ms, loss 0 | 2 | 50.00 % | -50.00 | "
+        "11.0 / 11.8 / 12.0 s | +10.0 % / +18.0 % | 1 |"
+    ) in text

@@ -155,6 +155,7 @@ def _tracker(config: str | None) -> TrackerParams | None:
 
 def _cmd_campaign(args: argparse.Namespace) -> int:
     from ukwial.lab.campaign import run_campaign
+    from ukwial.lab.companion_feed import LinkModel
 
     tracker = _tracker(args.config)
     summary = run_campaign(
@@ -166,6 +167,8 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
         tracker=tracker,
         space=args.space,
         schedule=args.schedule,
+        feed=args.feed,
+        link=LinkModel(args.setpoint_hz or LinkModel().setpoint_rate_hz, args.latency_ms / 1000.0, args.loss),
     )
     return 0 if summary["collisions"] == 0 and not summary["errors"] else 1
 
@@ -311,6 +314,15 @@ def parser() -> argparse.ArgumentParser:
         help="the encounters drawn (sector: the earlier campaigns')",
     )
     c.add_argument("--schedule", choices=SCHEDULES, help="the sonar's schedule (default: the space's)")
+    c.add_argument(
+        "--feed",
+        choices=("tracked", "companion"),
+        default="tracked",
+        help="tracked: the avoidance on board; companion: off board, steering the FC over a modelled link",
+    )
+    c.add_argument("--setpoint-hz", type=float, help="companion: its setpoint rate (default: [companion]'s)")
+    c.add_argument("--latency-ms", type=float, default=100.0, help="companion: the link's latency, each way")
+    c.add_argument("--loss", type=float, default=0.0, help="companion: the fraction of messages lost")
     c.add_argument("--out", required=True)
     c.set_defaults(func=_cmd_campaign)
 

@@ -29,6 +29,7 @@ from autopilot.sonar_steering import DEFAULT_STEERING
 from drivers import strict_json
 from estimation.params import TrackerParams
 from ukwial.lab.campaign_oracle import oracle_table, summarise_oracle
+from ukwial.lab.companion_feed import LinkModel
 from ukwial.lab.consistency import summarise_checks
 from ukwial.lab.encounter import nominal_arrival, run_encounter
 from ukwial.lab.oracle import first_leg_frame, judge
@@ -49,6 +50,8 @@ class Job:
     tracker: TrackerParams = field(default_factory=TrackerParams)
     space: str = "whole"
     schedule: str | None = None  # the sonar's; None: the space's ("survey" whole, "sector" sector)
+    feed: str = "tracked"  # or "companion": the avoidance off board over ``link``
+    link: LinkModel = field(default_factory=LinkModel)
 
 
 def draw_job(job: Job) -> Draw:
@@ -68,11 +71,16 @@ def draw_job(job: Job) -> Draw:
 
 def one(job: Job) -> dict[str, Any]:
     d = draw_job(job)
-    return run_row(d, job.seed, job.tracker, job.nominal_s[d.own_mps])
+    return run_row(d, job.seed, job.tracker, job.nominal_s[d.own_mps], job.feed, job.link)
 
 
 def run_row(
-    d: Draw, seed: int, tracker: TrackerParams, nominal_s: float, feed: str = "tracked"
+    d: Draw,
+    seed: int,
+    tracker: TrackerParams,
+    nominal_s: float,
+    feed: str = "tracked",
+    link: LinkModel | None = None,
 ) -> dict[str, Any]:
     """One run of ``d`` and its campaign row, judged by the oracle on the scenario's first leg."""
     sc, d_b, sonar = d.scenario, d.d_b_m, d.sonar
@@ -86,6 +94,7 @@ def run_row(
         nominal_arrival_s=nominal_s,
         tick_hz=TICK_HZ,
         cruise_mps=d.own_mps,
+        link=link,
     )
     contacts, leg_m = first_leg_frame(sc)
     o = judge(contacts, d.own_mps, d_b, sonar, tracker.threat_min_hits, leg_m)
@@ -156,11 +165,15 @@ def run_campaign(
     tracker: TrackerParams | None = None,
     space: str = "whole",
     schedule: str | None = None,
+    feed: str = "tracked",
+    link: LinkModel | None = None,
 ) -> dict[str, Any]:
     """``steer`` is the sonar sector's steering ([sonar] steer): ``watch``, ``bow`` or ``track``;
     ``tracker`` the tracker's parameters (an autopilot config's [tracker]; the defaults if None);
     ``space`` the encounters drawn (``whole``, or the earlier campaigns' ``sector``); ``schedule``
-    the sonar's ([sonar] schedule; None: the space's)."""
+    the sonar's ([sonar] schedule; None: the space's); ``feed`` ``tracked`` (onboard) or
+    ``companion`` (off board over ``link``, ``ukwial.lab.companion_feed``)."""
+    link = link or LinkModel()
     tracker = tracker or TrackerParams()
     from tqdm import tqdm
 
@@ -168,7 +181,7 @@ def run_campaign(
     nominal = nominal_arrivals(space, seed0)
     rows: list[dict[str, Any]] = []
     with ProcessPoolExecutor(workers) as pool:
-        jobs = [Job(seed0 + i, nominal, steer, tracker, space, schedule) for i in range(runs)]
+        jobs = [Job(seed0 + i, nominal, steer, tracker, space, schedule, feed, link) for i in range(runs)]
         for row in tqdm(
             pool.map(one_recorded, jobs, chunksize=4), total=runs, desc="campaign", file=sys.stderr
         ):
@@ -176,6 +189,9 @@ def run_campaign(
     summary = summarise(rows)
     summary["space"] = space
     summary["sonar_steer"] = steer
+    summary["feed"] = feed
+    if feed == "companion":
+        summary["link"] = asdict(link)
     if tracker != TrackerParams():
         summary["tracker"] = asdict(tracker)  # what differs from the defaults, in full
     (out / "campaign.json").write_text(strict_json.dumps({"summary": summary, "runs": rows}, indent=2) + "\n")

@@ -1,4 +1,5 @@
-"""``ukwial compare DIR DIR ...``: campaigns side by side (a seed block and a held-out one), by class."""
+"""``ukwial compare DIR DIR ...``: campaigns side by side (a seed block and a held-out one), by class;
+and, when they differ in feed (on board or companion), the issue's measures feed beside feed."""
 
 from __future__ import annotations
 
@@ -70,4 +71,41 @@ def compare(dirs: list[Path]) -> str:
             f"{o['feasible_kept']} of {o['feasible_runs']} ({'-' if f is None else f'{100 * f:.1f} %'}) | "
             f"{o['beyond_at_0_9_of_largest']} of {o['beyond_runs']} | - |"
         )
+    if len({c["summary"].get("feed", "tracked") for c in loaded}) > 1:
+        lines += ["", *feeds(names, loaded)]
     return "\n".join(lines) + "\n"
+
+
+def _feed_name(summary: dict[str, Any]) -> str:
+    feed = summary.get("feed", "tracked")
+    if feed != "companion":
+        return "on board"
+    k = summary["link"]
+    return f"companion, {k['setpoint_rate_hz']:g} Hz, {1000 * k['latency_s']:g} ms, loss {k['loss']:g}"
+
+
+def feeds(names: list[str], loaded: list[dict[str, Any]]) -> list[str]:
+    """The avoidance on board and off board: CPA at least 0.9 D_b and the time-loss percentiles, each
+    campaign against the first; the runs of the same seed whose 0.9 D_b verdict differs."""
+    base = loaded[0]["summary"]
+    by_seed = {r["seed"]: r for r in loaded[0]["runs"] if "error" not in r}
+    lines = [
+        "| campaign | feed | runs | CPA >= 0.9 D_b | diff, pp | time loss p50 / p90 / p99 | "
+        "diff p50 / p90 | same seed, 0.9 verdict differs |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for name, c in zip(names, loaded, strict=True):
+        s = c["summary"]
+        f, f0 = s["fraction_cpa_at_least_0_9_d_b"], base["fraction_cpa_at_least_0_9_d_b"]
+        t, t0 = s["time_loss_s"], base["time_loss_s"]
+        rel = ["-" if not t0.get(q) else f"{100 * (t[q] - t0[q]) / t0[q]:+.1f} %" for q in ("p50", "p90")]
+        flips = sum(
+            (r["cpa_over_d_b"] >= 0.9) != (by_seed[r["seed"]]["cpa_over_d_b"] >= 0.9)
+            for r in c["runs"]
+            if "error" not in r and r["seed"] in by_seed
+        )
+        lines.append(
+            f"| {name} | {_feed_name(s)} | {s['runs']} | {100 * f:.2f} % | {100 * (f - f0):+.2f} | "
+            f"{t['p50']:.1f} / {t['p90']:.1f} / {t['p99']:.1f} s | {' / '.join(rel)} | {flips} |"
+        )
+    return lines

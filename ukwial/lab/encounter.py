@@ -17,11 +17,11 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.avoidance.params import AvoidanceParams
-from autopilot.avoidance.types import Phase, Prediction
+from autopilot.avoidance.types import Command, Phase, Prediction
 from autopilot.commands import arm_then_auto
 from autopilot.sonar_schedule import SCHEDULES, SonarTiming, SweepPlan, SweepSchedule, schedule
 from autopilot.sonar_steering import DEFAULT_STEERING, STEERING, stern_reach_rad
-from autopilot.vehicle import CoreParams, VehicleCore
+from autopilot.vehicle import CoreParams, CycleOutput, VehicleCore
 from estimation.contacts import KINEMATICS, ContactEstimate, relative_kinematics
 from estimation.models import Detection
 from estimation.navigation import OwnShip
@@ -40,8 +40,10 @@ from sitl.contacts import contact_state
 from sitl.model import VehicleModel
 from sitl.scenario import Scenario
 from sitl.simulator import Simulator
+from ukwial.lab.companion_feed import LinkModel, OffBoard
 from ukwial.lab.consistency import cpa_checks
 
+FEEDS = ("truth", "tracked", "companion")
 OWN_RADIUS_M = 0.8  # half the UKWIAL's 1.4 x 0.8 m envelope diagonal, rounded
 CONFIRM_MATCH_M = 15.0  # a confirmed track this near a true contact is taken for it
 
@@ -149,6 +151,24 @@ class EncounterResult:
         }
 
 
+@dataclass
+class OnBoard:
+    """The vehicle's own core avoids and flies: ``ukwial autopilot``."""
+
+    vehicle: VehicleCore
+
+    @property
+    def brain(self) -> VehicleCore:
+        return self.vehicle
+
+    def own_estimate(self, own: OwnShip, t: float) -> OwnShip | None:
+        return own
+
+    def step(self, own: OwnShip, t: float) -> tuple[CycleOutput, Command | None]:
+        out = self.vehicle.step(own, t)
+        return out, out.avoidance
+
+
 def _own(x: np.ndarray, t_s: float) -> OwnShip:
     psi, u, v = float(x[2]), float(x[3]), float(x[4])
     c, s = math.cos(psi), math.sin(psi)
@@ -193,19 +213,28 @@ def run_encounter(
     keep_series: bool = False,
     model: VehicleModel | None = None,
     cruise_mps: float | None = None,
+    link: LinkModel | None = None,
 ) -> EncounterResult:
-    """Run ``scenario`` in AUTO with ``avoidance``; ``feed`` is ``truth`` or ``tracked``;
-    ``cruise_mps`` the guidance's cruise speed (the configured default if None)."""
-    if feed not in ("truth", "tracked"):
-        raise ValueError("feed must be truth or tracked")
+    """Run ``scenario`` in AUTO with ``avoidance``; ``feed`` is ``truth``, ``tracked`` or ``companion``
+    (tracked, the avoidance off board over ``link``: ``ukwial.lab.companion_feed``); ``cruise_mps`` the
+    guidance's cruise speed (the configured default if None)."""
+    if feed not in FEEDS:
+        raise ValueError(f"feed must be one of {', '.join(FEEDS)}")
     # One RK4 step per tick: stable and accurate here (the fastest mode, the thruster lag, is 0.15 s).
     sc = replace(scenario, sim=replace(scenario.sim, tick_hz=tick_hz, physics_dt_s=1.0 / tick_hz))
     sim = Simulator(sc, model or VehicleModel.load(sc.sim.model or None))
     params = replace(CoreParams(), avoidance=avoidance)
     if cruise_mps is not None:
         params = replace(params, guidance=replace(params.guidance, cruise_speed_mps=cruise_mps))
-    core = VehicleCore(params, list(sc.track.points))
     rng = np.random.default_rng(seed)
+    if feed == "companion":
+        # The link's losses drawn apart from the sonar's noise, so a seed's echoes are the onboard run's.
+        link_rng = np.random.default_rng([seed, 1])
+        points = list(sc.track.points)
+        pilot: OnBoard | OffBoard = OffBoard.build(params, points, link or LinkModel(), link_rng)
+    else:
+        pilot = OnBoard(VehicleCore(params, list(sc.track.points)))
+    core, brain = pilot.vehicle, pilot.brain
     sonar = sonar or SyntheticSonar()
     trk = Tracker(tracker or TrackerParams())
     dt = 1.0 / tick_hz
@@ -251,31 +280,33 @@ def run_encounter(
         }
         for i, x in xs.items():
             cpa[i] = min(cpa[i], math.hypot(x[0] - me[0], x[1] - me[1]))
+        seen = pilot.own_estimate(own, t)  # the own ship as the avoiding core knows it
         if feed == "truth":
             core.contacts = [_truth_estimate(i, x, me, t) for i, x in xs.items()]
-        else:
-            pending += _scan_slice(xs, own, t, dt, sonar, rng, plan, sweep_start, next_scan - sweep_start)
+        elif seen is not None:
+            span = next_scan - sweep_start
+            pending += _scan_slice(xs, own, t, dt, sonar, rng, plan, sweep_start, span, pose=seen)
             if t >= next_scan:
-                for tr in end_sweep(trk, own, pending, sonar.looked(plan), avoidance.safe_distance_m):
+                for tr in end_sweep(trk, seen, pending, sonar.looked(plan), avoidance.safe_distance_m):
                     _first_confirmations(confirmed, tr.x, xs, t)
                 pending = []
                 swept += 1
-                wanted = core.sonar_centre_rad(
-                    own,
+                wanted = brain.sonar_centre_rad(
+                    seen,
                     sonar.steer,
                     sonar.half_sector_rad,
                     sonar.max_range_m,
-                    unconfirmed(trk, own),
+                    unconfirmed(trk, seen),
                     sweeps.keeps_bow,
                     sweeps.looks_back(swept),
                 )
                 plan = sweeps.next_sweep(swept, sonar.centre_rad(wanted), sonar.half_sector_rad)
                 sweep_start, next_scan = next_scan, next_scan + sonar.sweep_s(plan)
-            core.contacts = contacts_at(trk, own)
-        out = core.step(own, t)
-        phase = out.avoidance.phase if out.avoidance is not None else Phase.TRACK
+            brain.contacts = contacts_at(trk, seen)
+        out, decided = pilot.step(own, t)
+        phase = decided.phase if decided is not None else Phase.TRACK
         if phase != last_phase:
-            if last_phase == Phase.TRACK and feed == "tracked":
+            if last_phase == Phase.TRACK and feed != "truth":
                 checks += cpa_checks(trk.tracks, xs, me, t, trk.params.accel_noise_mps2)
             if last_phase == Phase.TRACK and t0 is None:
                 t0 = t
@@ -314,7 +345,7 @@ def run_encounter(
         sim.advance()
         t = sim.t_s
     worst = min(cpa.values()) if cpa else math.inf
-    pred = core.avoidance.prediction
+    pred = brain.avoidance.prediction
     last = sc.track.points[-1]
     prev = sc.track.points[-2] if len(sc.track.points) > 1 else (sc.vehicle.north_m, sc.vehicle.east_m)
     ang = math.atan2(last[1] - prev[1], last[0] - prev[0])
@@ -371,8 +402,12 @@ def _scan_slice(
     plan: SweepPlan,
     sweep_start_s: float,
     sweep_s: float,
+    pose: OwnShip | None = None,
 ) -> list[Detection]:
-    """Detections whose beam passes during [t, t + dt): the beam crosses the sweep's span once."""
+    """Detections whose beam passes during [t, t + dt): the beam crosses the sweep's span once. The
+    geometry is the true ``own``'s; each return is stamped with ``pose``, the own ship as the
+    tracking side knows it (``own`` if None)."""
+    pose = pose or own
     centre_rad, half = plan.centre_rad, plan.half_rad
     span = 2 * half
     phase0 = ((t - sweep_start_s) % sweep_s) / sweep_s
@@ -392,7 +427,7 @@ def _scan_slice(
         noisy_r = r + rng.normal(0, sonar.range_sigma_m)
         out.append(
             detection(
-                own,
+                pose,
                 sonar.noise,
                 stamp_s=t,
                 range_m=noisy_r,
@@ -403,5 +438,5 @@ def _scan_slice(
     for _ in range(rng.poisson(sonar.clutter_per_scan * dt / sonar.period_s)):
         b = centre_rad + rng.uniform(-1, 1) * half
         r = rng.uniform(5.0, sonar.max_range_m)
-        out.append(detection(own, sonar.noise, stamp_s=t, range_m=r, bearing_rad=b, strength=0.5))
+        out.append(detection(pose, sonar.noise, stamp_s=t, range_m=r, bearing_rad=b, strength=0.5))
     return out
