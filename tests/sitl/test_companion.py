@@ -17,6 +17,7 @@ from ukwial.stack import ROOT, free_port
 
 P1 = ROOT / "sitl" / "scenarios" / "p1.toml"
 D_B = 25.0
+START_NORTH_M = 40.0  # where the vehicle starts in the SITL's frame; its dead reckoning starts at 0
 # Three items: the encounter on leg 1, and the hand-back before its end, so every item is reached.
 TRACK = [[250.0, 0.0], [265.0, 0.0], [265.0, 15.0]]
 
@@ -24,12 +25,12 @@ TRACK = [[250.0, 0.0], [265.0, 0.0], [265.0, 15.0]]
 def _scenario(tmp_path: Path) -> Path:
     """P1 joined 40 s in (both 40 m on along their courses: the same encounter, 40 s less to wait)."""
     text = P1.read_text().replace("points = [[400.0, 0.0]]", f"points = {TRACK}")
-    text = text.replace("[vehicle]\nnorth_m = 0.0", "[vehicle]\nnorth_m = 40.0")
+    text = text.replace("[vehicle]\nnorth_m = 0.0", f"[vehicle]\nnorth_m = {START_NORTH_M}")
     text = text.replace("east_m = 141.42\ncourse_deg", "east_m = 101.42\ncourse_deg")
     path = tmp_path / "p1-mission.toml"
     path.write_text(text.replace("duration_s = 480.0", "duration_s = 380.0"))
     scenario = tomllib.loads(path.read_text())
-    assert scenario["track"]["points"] == TRACK and scenario["vehicle"]["north_m"] == 40.0
+    assert scenario["track"]["points"] == TRACK and scenario["vehicle"]["north_m"] == START_NORTH_M
     assert scenario["contacts"][0]["east_m"] == 101.42
     return path
 
@@ -94,10 +95,11 @@ def test_companion_flies_the_fc_in_guided_for_p1_and_the_mission_resumes_at_its_
     assert cpa >= D_B
     # It left the track to pass and came back to it: every turn point, the first one after the
     # hand-back, passed within 2.5 m (the onboard encounter test's tolerance at its track's end). In
-    # one process: 0.36, 0.60 and 1.75 m; legs this short overshoot their 90 deg corner by up to
-    # 3.6 m, so there is no cross-track bound between them.
+    # one process: 0.36, 0.60 and 1.75 m, over vcan0 0.34, 0.47 and 1.33 m; legs this short overshoot
+    # their 90 deg corner by up to 3.6 m, so there is no cross-track bound between them.
     assert max(abs(s["own"]["east_m"]) for s in truth) > D_B / 4
-    closest = track_figures(truth, [tuple(p) for p in TRACK]).closest_m
+    # The mission is in the FC's frame, which its dead reckoning starts at 0; the truth starts 40 m on.
+    closest = track_figures(truth, [(n + START_NORTH_M, e) for n, e in TRACK]).closest_m
     print("turn points passed within", [round(c, 2) for c in closest], "m")
     assert all(c <= 2.5 for c in closest)
     # Sweep in to setpoint out, measured by the companion and logged as it stops.
