@@ -40,11 +40,13 @@ def test_the_view_takes_the_fcs_own_messages_only_and_drops_what_is_not_finite()
     pos = mavlink.MAVLink_local_position_ned_message(10_000, 5.0, 2.0, 0.0, 0.0, 1.0, 0.0)
     assert v.update(from_fc(pos), 0.0)
     own = v.own_ship(0.5)
-    # Carried on to now on the FC's clock: 0.5 s later, 0.5 m further east, the heading turned 0.05 rad.
+    # Carried on to now on the FC's clock: 0.5 s later, 0.5 m further on (east, along an arc turning
+    # 0.05 rad), the heading and the velocity turned with it: all surge, no sway.
     assert own is not None and own.healthy
-    assert math.isclose(own.stamp_s, 10.5) and math.isclose(own.east_m, 2.5)
+    assert math.isclose(own.stamp_s, 10.5) and math.isclose(own.east_m, 2.0 + 0.5 * math.cos(0.025))
+    assert math.isclose(own.north_m, 5.0 - 0.5 * math.sin(0.025), rel_tol=1e-6)
     assert math.isclose(own.heading_rad, math.radians(90.0) + 0.05, rel_tol=1e-6)
-    assert math.isclose(own.u_mps, 1.0, abs_tol=0.06)
+    assert math.isclose(own.u_mps, 1.0, rel_tol=1e-6) and abs(own.v_mps) < 1e-6
     # A second later no position has come: no position to steer by; later still, no heading either.
     stale = v.own_ship(1.2, max_age_s=1.0)
     assert stale is None

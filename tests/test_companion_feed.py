@@ -75,3 +75,14 @@ def test_without_contacts_the_companion_never_takes_over_and_the_run_is_the_onbo
 def test_an_unknown_feed_is_refused():
     with pytest.raises(ValueError, match="feed must be one of"):
         run_encounter(_p1(), AvoidanceParams(), feed="radio")
+
+
+def test_with_no_latency_the_companion_decides_as_the_onboard_core_on_the_same_echoes():
+    """The same seed's echoes whatever the feed: the same tracks, the same threat at the same time.
+    From there the paths part by the takeover's mode round trip (a tick in GUIDED before the first
+    setpoint, holding, as ArduSub's GUIDED starts): seed 3 passes at 30.9 m off board, 26.7 on."""
+    p = AvoidanceParams(safe_distance_m=D_B)
+    on = run_encounter(_p1(), p, feed="tracked", tick_hz=10.0, seed=3)
+    off = run_encounter(_p1(), p, feed="companion", tick_hz=10.0, seed=3, link=LinkModel(latency_s=0.0))
+    assert off.t0_s == on.t0_s and off.confirmed_s == on.confirmed_s
+    assert min(off.cpa_m, on.cpa_m) >= D_B

@@ -25,6 +25,7 @@ class FcPosition:
     east_m: float
     v_north_mps: float
     v_east_mps: float
+    heading_rad: float | None = None  # the FC's heading at ``stamp_s``, from its ATTITUDE
 
 
 @dataclass
@@ -72,7 +73,10 @@ class FcView:
                 self.rejected["position_not_finite"] += 1
                 return False
             stamp = int(msg.time_boot_ms) / 1000.0
-            self.position = FcPosition(stamp, float(msg.x), float(msg.y), float(msg.vx), float(msg.vy))
+            psi = None
+            if self.heading_rad is not None and self.attitude_stamp_s is not None:
+                psi = self.heading_rad + self.yaw_rate_radps * (stamp - self.attitude_stamp_s)
+            self.position = FcPosition(stamp, float(msg.x), float(msg.y), float(msg.vx), float(msg.vy), psi)
             self.position_heard_s = now_s
         elif kind == "HOME_POSITION":
             lat, lon = int(msg.latitude) / 1e7, int(msg.longitude) / 1e7
@@ -105,7 +109,12 @@ class FcView:
         if p is not None:
             dt = min(max(stamp - p.stamp_s, 0.0), max_age_s)
             vn, ve = p.v_north_mps, p.v_east_mps
-            n, e = p.north_m + vn * dt, p.east_m + ve * dt
+            turn = 0.0 if p.heading_rad is None else math.remainder(heading - p.heading_rad, 2 * math.pi)
+            # The body-frame velocity held since the report: in a turn its world vector turns with the
+            # heading (carried as it was, the sway read off it would be the turn's, not the vehicle's).
+            mid_n, mid_e = _rotated(vn, ve, turn / 2)
+            vn, ve = _rotated(vn, ve, turn)
+            n, e = p.north_m + mid_n * dt, p.east_m + mid_e * dt
         c, s = math.cos(heading), math.sin(heading)
         return OwnShip(
             stamp_s=stamp,
@@ -120,6 +129,11 @@ class FcView:
             position_sigma_m=1.0 if fresh else 1000.0,
             healthy=fresh,
         )
+
+
+def _rotated(vn: float, ve: float, angle_rad: float) -> tuple[float, float]:
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return c * vn - s * ve, s * vn + c * ve
 
 
 def _finite(*values: Any) -> bool:

@@ -112,8 +112,10 @@ class OffBoard:
         return self.companion.view.own_ship(t)
 
     def step(self, own: OwnShip, t: float) -> tuple[CycleOutput, Command | None]:
-        """One tick: the companion's messages in flight delivered, its cycle, the FC's step and its
-        telemetry out; the FC's output and the shadow's avoidance command."""
+        """One tick: the FC's telemetry of ``t`` out, what is due delivered to the companion, its cycle,
+        what is due delivered to the FC, and the FC's step; the FC's output and the shadow's command.
+        With no latency the companion steers on the state of ``t``, as the onboard core does."""
+        self._telemetry(own, t)
         for msg in self.down.due(t):
             self.companion.take(msg, t)
         if t >= self._next_cycle_s - 1e-9:
@@ -125,7 +127,6 @@ class OffBoard:
         for msg in self.up.due(t):
             self._to_fc(msg, t)
         out = self.vehicle.step(own, t)
-        self._telemetry(own, t)
         last = self.companion.last_cycle
         return out, None if last is None else last.avoidance
 

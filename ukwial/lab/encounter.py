@@ -283,9 +283,14 @@ def run_encounter(
         seen = pilot.own_estimate(own, t)  # the own ship as the avoiding core knows it
         if feed == "truth":
             core.contacts = [_truth_estimate(i, x, me, t) for i, x in xs.items()]
-        elif seen is not None:
+        else:
             span = next_scan - sweep_start
-            pending += _scan_slice(xs, own, t, dt, sonar, rng, plan, sweep_start, span, pose=seen)
+            # Drawn even while the avoiding side knows no own ship yet (its detections dropped), so a
+            # seed's echoes stay the same draws whatever the feed.
+            echoes = _scan_slice(xs, own, t, dt, sonar, rng, plan, sweep_start, span, pose=seen)
+            if seen is not None:
+                pending += echoes
+        if seen is not None and feed != "truth":
             if t >= next_scan:
                 for tr in end_sweep(trk, seen, pending, sonar.looked(plan), avoidance.safe_distance_m):
                     _first_confirmations(confirmed, tr.x, xs, t)
