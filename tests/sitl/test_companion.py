@@ -1,10 +1,13 @@
 """Companion mode over vcan0 and real MAVLink sockets, every part its own process: ``ukwial sitl`` ->
 vcan0 -> ``ukwial autopilot`` (standing in for ArduSub as the FC, its own avoidance and sonar off) <-
-MAVLink over 127.0.0.1 <- ``ukwial companion`` <- the SITL's Ping360-protocol sonar over UDP."""
+MAVLink over 127.0.0.1, through a MAVProxy router as on a companion computer <- ``ukwial companion``
+<- the SITL's Ping360-protocol sonar over UDP."""
 
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 import tomllib
 from pathlib import Path
 
@@ -56,7 +59,44 @@ def test_companion_flies_the_fc_in_guided_for_p1_and_the_mission_resumes_at_its_
     companion = tmp_path / "companion.toml"
     companion.write_text(f"[avoidance]\nsafe_distance_m = {D_B}\n")
     gcs = stack.start()
-    stack.start_companion(companion, link.replace("udpin", "udpout"))
+    # MAVProxy routes between the FC and the companion (MAVProxy's own heartbeats, stream requests
+    # and modules off: a router only), as a companion computer's router sits between them.
+    routed = f"udpin:127.0.0.1:{free_port()}"
+    with open(tmp_path / "mavproxy.log", "w") as log:
+        router = subprocess.Popen(
+            [
+                sys.executable,
+                str(Path(sys.executable).parent / "mavproxy.py"),
+                f"--master={link.replace('udpin', 'udpout')}",
+                f"--out={routed}",
+                "--daemon",
+                "--non-interactive",
+                "--nowait",
+                "--nodtr",
+                "--streamrate=-1",
+                "--heartbeat-rate=0",
+                "--default-modules=link",
+                f"--state-basedir={tmp_path}",
+            ],
+            cwd=tmp_path,
+            stdin=subprocess.DEVNULL,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+        )
+    try:
+        stack.start_companion(companion, routed.replace("udpin", "udpout"))
+        _fly(stack, gcs)
+    finally:
+        router.terminate()
+        try:
+            router.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            router.kill()
+            router.wait()
+    print((tmp_path / "mavproxy.log").read_text()[-1500:])
+
+
+def _fly(stack, gcs) -> None:
     stack.wait_sim_time(3.0, 60)
     for _ in range(20):
         if gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mavlink.MAV_RESULT_ACCEPTED:
