@@ -143,6 +143,31 @@ def test_a_plan_under_way_is_dropped_when_the_threat_goes():
     assert av.step(0.04, own, 0.0, 1.0, (400.0, 0.0), 0.0, []).phase == Phase.TRACK and not av.events
 
 
+def test_a_reset_drops_a_replan_in_flight_and_the_worker_never_delivers_it():
+    """A new track (``start_track``) resets avoidance mid-manoeuvre: the re-plan the worker is solving
+    is for the situation before, and must not start a manoeuvre in the new one."""
+    own = OwnMotion(0.0, 0.0, 0.0, 1.0, 0.0)
+    threats = [Threat(P1, 25.0, 1)]
+    worker = PlanWorker()
+    try:
+        av = Avoidance(AvoidanceParams(sigma_k=0.0, replan_s=0.02), background=True)
+        av.step(0.0, own, 0.0, 1.0, (400.0, 0.0), 0.0, threats)
+        _pump_until_solved(worker, av)
+        assert av.step(0.02, own, 0.0, 1.0, (400.0, 0.0), 0.0, threats).phase == Phase.TURN
+        av.step(0.1, own, 0.0, 1.0, (400.0, 0.0), 0.0, threats)  # the re-plan is due: one asked for
+        (replan,) = av.waiting()
+        worker.pump(av)  # handed to the worker's thread
+        av.reset()
+        assert not av.waiting()
+        worker.pump(av)  # the worker drops what no one waits for
+        assert not worker._running
+        replan.deliver(replan.solve())  # however late it comes, it is delivered to no one
+        cmd = av.step(0.12, own, 0.0, 1.0, (400.0, 0.0), 0.0, [])
+    finally:
+        worker.close()
+    assert cmd.phase == Phase.TRACK and av.phase == Phase.TRACK
+
+
 def test_paper_law_turns_at_the_yaw_rate_limit_with_u_sign_delta():
     av = Avoidance(AvoidanceParams(method="paper", sigma_k=0.0))
     cmd = av.step(0.0, OwnMotion(0.0, 0.0, 0.0, 1.0, 0.0), 0.0, 1.0, (400.0, 0.0), 0.0, [Threat(P1, 25.0, 1)])
