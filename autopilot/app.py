@@ -2,9 +2,8 @@
 
 The AHRS sample is the loop's clock (as an IMU-driven flight controller's is): navigation predicts to
 its timestamp, the DVL reports that arrived are fused, MAVLink input is handled, and one cycle of the
-core runs and sends ``esc.RawCommand``. The same code runs against hardware, the two-process SITL over
-vcan0, and the in-process demo; only the configuration differs. Nothing here blocks but the wait for
-the next CAN frame, bounded by the caller's timeout.
+core runs and sends ``esc.RawCommand``. Hardware, the SITL over vcan0 and the in-process demo run
+this same code. Nothing blocks but the wait for the next CAN frame, bounded by the caller's timeout.
 """
 
 from __future__ import annotations
@@ -25,6 +24,7 @@ from autopilot import params as parameters
 from autopilot import telemetry
 from autopilot.bus_node import BusNode
 from autopilot.config import AutopilotConfig
+from autopilot.cycle_budget import CycleBudget
 from autopilot.gcs_failsafe import GcsFailsafe
 from autopilot.link import DEFAULT_RATES_HZ, Router, StreamScheduler
 from autopilot.link_commands import LINK_COMMANDS, data_stream, link_command
@@ -84,7 +84,7 @@ class AutopilotApp:
     _busy_s: float = 0.0
     _load_window_start_s: float = field(default_factory=time.monotonic)
     _load: float = 0.0
-    longest_cycle_ms: float = 0.0  # of the control cycle's compute, since start (logged at close)
+    budget: CycleBudget = field(default_factory=CycleBudget)  # the control cycle's compute, counted
     _planner: PlanWorker | None = None
     bus: BusNode = field(init=False)
     gcs: GcsFailsafe = field(default_factory=GcsFailsafe)
@@ -170,7 +170,8 @@ class AutopilotApp:
                 self._handle_mavlink()
                 c0 = time.perf_counter()
                 ran += self._cycle()
-                self.longest_cycle_ms = max(self.longest_cycle_ms, (time.perf_counter() - c0) * 1e3)
+                if (late := self.budget.record(time.perf_counter() - c0)) is not None:
+                    self.core.announce(late, mavlink.MAV_SEVERITY_WARNING)
             elif r.data_type_id == ESC_STATUS_DTID:
                 s = esc_status_from_dronecan(r.payload, time.monotonic())
                 if 0 <= s.esc_index < ESC_COUNT:
@@ -246,8 +247,7 @@ class AutopilotApp:
 
     def _control_fault(self, err: Exception) -> None:
         """No trustworthy output this cycle: stop the thrusters and disarm, as when the AHRS is lost,
-        and say so once per fault. The operator re-arms; a fault that persists disarms again.
-        Holding the last command instead would drive on, blind, on whatever the bug left."""
+        and say so once per fault (the operator re-arms). Holding the last command would drive blind."""
         name = type(err).__name__
         self.faults[name] = self.faults.get(name, 0) + 1
         self.can_port.broadcast(raw_command([0] * ESC_COUNT), PRIORITY_HIGH)

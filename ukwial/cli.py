@@ -96,9 +96,11 @@ def _cmd_autopilot(args: argparse.Namespace) -> int:
     finally:
         app.close()
     log.info(
-        "autopilot stopped after %d cycles (longest %.1f ms); CAN dropped %s",
+        "autopilot stopped after %d cycles (longest %.1f ms, %d over %.0f ms); CAN dropped %s",
         app.cycles,
-        app.longest_cycle_ms,
+        app.budget.longest_s * 1e3,
+        app.budget.overruns,
+        app.budget.period_s * 1e3,
         dict(app.can_port.dropped),
     )
     return 0
