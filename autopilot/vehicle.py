@@ -131,10 +131,11 @@ class VehicleCore:
                 self.hold = None
 
     def set_current(self, index: int) -> bool:
-        """Steer to turn point ``index`` next (MISSION_SET_CURRENT)."""
+        """Steer to turn point ``index`` next (MISSION_SET_CURRENT). The item already flown to is kept
+        as it is: restarting it would reset avoidance, and a repeated request would keep it planning."""
         if not 0 <= index < len(self.track):
             return False
-        if self.mode == Mode.AUTO and self.own is not None:
+        if self.mode == Mode.AUTO and self.own is not None and index != self.active_index:
             self.start_track(index)
         self.start_index = index
         return True

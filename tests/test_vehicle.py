@@ -115,6 +115,19 @@ def test_apply_params_keeps_mission_and_avoidance_state():
     assert core.start_index == 1 and core.contacts == ["sentinel"] and core._avoiding == (3,)
 
 
+def test_mission_set_current_to_the_active_item_keeps_the_leg_and_the_manoeuvre():
+    """Repeated, it would otherwise reset avoidance each time and keep the vehicle re-planning."""
+    core = VehicleCore(CoreParams(), [(100.0, 0.0), (200.0, 0.0)])
+    core.step(own(), 0.0)
+    assert result(core, cmd(mavlink.MAV_CMD_DO_SET_MODE, 1, Mode.AUTO)) == ACC
+    resets: list[int] = []
+    core.avoidance.reset = lambda: resets.append(1)  # type: ignore[method-assign]
+    guidance = core.guidance
+    assert all(core.set_current(0) for _ in range(10))
+    assert core.guidance is guidance and not resets
+    assert core.set_current(1) and core.active_index == 1 and resets == [1]
+
+
 def test_every_default_stream_has_a_telemetry_builder():
     """A stream in the default rates with no builder would be scheduled and never sent."""
     from autopilot import telemetry
