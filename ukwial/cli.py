@@ -206,6 +206,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "loop":
         run_loop_bench(Path(args.out), can=args.can, duration_s=args.duration)
         return 0
+    if args.what == "float16":
+        from ukwial.lab.bench import run_float16_bench
+
+        run_float16_bench(Path(args.out), duration_s=args.duration)
+        return 0
     if args.what == "tracking":
         from ukwial.lab.bench_tracking import run_tracking_bench
 
@@ -347,7 +352,8 @@ def parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("bench", help="benchmarks")
     b.add_argument(
-        "what", choices=["loop", "mavlink", "tracking", "covariance", "avoidance", "cycle", "schedule"]
+        "what",
+        choices=["loop", "float16", "mavlink", "tracking", "covariance", "avoidance", "cycle", "schedule"],
     )
     b.add_argument("--seeds", type=int, default=20, help="avoidance: tracker-in-the-loop runs per encounter")
     b.add_argument("--workers", type=int, default=2, help="avoidance: worker processes")
@@ -372,6 +378,9 @@ def main(argv: list[str] | None = None) -> int:
         level=logging.DEBUG if args.verbose else logging.INFO,
         format="%(asctime)s %(name)s %(levelname)s %(message)s",
     )
+    from drivers.dronecan_float16 import install
+
+    install()  # dronecan's float16 in C, the same bits: every process of ours starts here
     try:
         return int(args.func(args))
     except UkwialError as err:

@@ -164,6 +164,31 @@ def run_loop_bench(out: Path, *, can: str | None, duration_s: float) -> dict[str
     return result
 
 
+def run_float16_bench(out: Path, *, duration_s: float, reps: int = 3) -> dict[str, Any]:
+    """The in-process lockstep loop with dronecan's float16 codec and with ours
+    (``drivers.dronecan_float16``), alternated ``reps`` times: simulated seconds per CPU second, which
+    another load on the machine moves less than the wall's."""
+    from drivers.dronecan_float16 import install
+
+    out.mkdir(parents=True, exist_ok=True)
+    rows: dict[str, list[float]] = {"dronecan": [], "struct": []}
+    try:
+        for _ in range(reps):
+            for name in rows:
+                install(fast=name == "struct")
+                c0 = time.process_time()
+                r = bench_in_process(duration_s)
+                rows[name].append(round(r["sim_s"] / (time.process_time() - c0), 2))
+    finally:
+        install()
+    med = {k: float(np.median(v)) for k, v in rows.items()}
+    result = {"sim_s_per_cpu_s": rows, "median": med, "ratio": round(med["struct"] / med["dronecan"], 3)}
+    (out / "float16.json").write_text(strict_json.dumps(result, indent=2) + "\n")
+    print(f"simulated s per CPU s: dronecan's float16 {rows['dronecan']}, ours {rows['struct']}")
+    print(f"ratio of the medians: x{result['ratio']}")
+    return result
+
+
 def run_mavlink_bench_signing(out: Path, *, rates_hz: tuple[float, ...], seconds: float) -> dict[str, Any]:
     """The MAVLink bench with signing off, then on (the flood signs), side by side in one run."""
     off = run_mavlink_bench(out / "signing_off", rates_hz=rates_hz, seconds=seconds)
