@@ -23,6 +23,7 @@ from estimation.contacts import ContactEstimate
 from estimation.navigation import OwnShip
 
 S = mavlink  # short alias for the MAV_SYS_STATUS_SENSOR_* bits
+UNKNOWN_U16 = 0xFFFF  # a MAVLink uint16 field "not sent"
 
 VERSION = (0, 1, 0)
 CAPABILITIES = (
@@ -44,7 +45,13 @@ class Health:
     control: bool = True  # False from a fault of the control cycle until a cycle runs again
 
 
-def heartbeat(mode: Mode, armed: bool) -> mavlink.MAVLink_heartbeat_message:
+def failing(h: Health) -> bool:
+    """A failsafe is in force (HEARTBEAT's CRITICAL, as ArduSub's): no AHRS, a control fault, or no
+    position while armed."""
+    return not h.ahrs or not h.control or (h.armed and not h.dvl)
+
+
+def heartbeat(mode: Mode, armed: bool, critical: bool = False) -> mavlink.MAVLink_heartbeat_message:
     base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     if MODES[mode].holds_heading:
         base |= mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
@@ -57,6 +64,8 @@ def heartbeat(mode: Mode, armed: bool) -> mavlink.MAVLink_heartbeat_message:
     if mode == Mode.AUTO:
         base |= mavlink.MAV_MODE_FLAG_AUTO_ENABLED
     status = mavlink.MAV_STATE_ACTIVE if armed else mavlink.MAV_STATE_STANDBY
+    if critical:
+        status = mavlink.MAV_STATE_CRITICAL
     return mavlink.MAVLink_heartbeat_message(
         mavlink.MAV_TYPE_SUBMARINE, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, base, int(mode), status, 3
     )
@@ -83,8 +92,10 @@ def sys_status(h: Health, load_fraction: float) -> mavlink.MAVLink_sys_status_me
     # stations such as MAVProxy announce a "fence breach" otherwise).
     healthy |= S.MAV_SYS_STATUS_GEOFENCE
     enabled = present if h.armed else present & ~S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    load = min(1000, round(load_fraction * 1000))
+    # No battery monitor: voltage UINT16_MAX, current and remaining -1 ("not sent"), never a made-up value.
     return mavlink.MAVLink_sys_status_message(
-        present, enabled, healthy, min(1000, round(load_fraction * 1000)), 48000, -1, -1, 0, 0, 0, 0, 0, 0
+        present, enabled, healthy, load, UNKNOWN_U16, -1, -1, 0, 0, 0, 0, 0, 0
     )
 
 
@@ -340,7 +351,7 @@ def _nav_controller(s: Snapshot) -> Any:
 # Each stream by its message name: a builder of its message, its messages (one per contact), or None
 # when there is nothing to report. Those marked ``True`` need a navigation solution.
 STREAMS: dict[str, tuple[bool, Callable[[Snapshot], Any]]] = {
-    "HEARTBEAT": (False, lambda s: heartbeat(s.core.mode, s.core.armed)),
+    "HEARTBEAT": (False, lambda s: heartbeat(s.core.mode, s.core.armed, failing(s.health()))),
     "SYS_STATUS": (False, lambda s: sys_status(s.health(), s.load_fraction)),
     "AUTOPILOT_VERSION": (False, lambda s: autopilot_version(s.system_id)),
     "HOME_POSITION": (False, lambda s: home_position(s.origin)),
