@@ -27,9 +27,8 @@ from autopilot.config import AutopilotConfig
 from autopilot.cycle_budget import CycleBudget
 from autopilot.gcs_failsafe import GcsFailsafe
 from autopilot.link import DEFAULT_RATES_HZ, Router, StreamScheduler
-from autopilot.link_commands import LINK_COMMANDS, data_stream, link_command
+from autopilot.mavlink_in import MavlinkIn
 from autopilot.mission import MissionServer, Origin
-from autopilot.param_protocol import handle_param
 from autopilot.plan_worker import PlanWorker
 from autopilot.sonar_front import SonarFront
 from autopilot.vehicle import CycleOutput, VehicleCore
@@ -52,7 +51,7 @@ ESC_STALE_S = 1.0
 
 
 @dataclass
-class AutopilotApp:
+class AutopilotApp(MavlinkIn):
     config: AutopilotConfig
     can_port: DroneCANPort
     dvl: DvlClient
@@ -272,76 +271,6 @@ class AutopilotApp:
             self._last_zero_wall_s = now
             self.can_port.broadcast(raw_command([0] * ESC_COUNT), PRIORITY_HIGH)
 
-    # ---- MAVLink in ---------------------------------------------------------------------------
-    def _handle_mavlink(self) -> None:
-        now_vehicle = self.navigator.stamp_s or 0.0
-        now = time.monotonic()
-        commanders = self.config.mavlink.commanders()
-        for msg, channel in self.router.poll():
-            kind = msg.get_type()
-            self.gcs.heard(msg, now, commanders, self.core)
-            if getattr(msg, "target_component", 0) not in (0, self.config.vehicle.component_id):
-                self._reject("other_component")  # a companion's (the router forwarded it)
-                continue
-            if (refused := commanders.refuse(msg)) is not None:
-                self._reject("not_a_commander")
-                for ack in refused:
-                    self.router.send(ack, to=channel)
-                continue
-            try:
-                if kind.startswith("MISSION_"):
-                    for reply, peer in self.missions.handle(msg, channel, now):
-                        self.router.send(reply, to=peer)
-                        if kind == "MISSION_SET_CURRENT" and reply.get_type() == "MISSION_CURRENT":
-                            # Every stored item past home is a NAV_WAYPOINT: item k is turn point k - 1.
-                            self.core.set_current(int(reply.seq) - 1)
-                    self._mission_changed()
-                elif kind.startswith("PARAM_"):
-                    self._param(msg, channel)
-                elif kind in ("COMMAND_LONG", "COMMAND_INT") and int(msg.command) in LINK_COMMANDS:
-                    for reply in link_command(msg, self.streams, self._build):
-                        self.router.send(reply, to=channel)
-                elif kind == "SETUP_SIGNING":
-                    # The key comes from a file on the vehicle only: never from the link it protects.
-                    self._reject("setup_signing")
-                    self.core.announce("SETUP_SIGNING refused", mavlink.MAV_SEVERITY_WARNING)
-                elif kind == "REQUEST_DATA_STREAM":
-                    data_stream(msg, self.streams, self.config.vehicle.system_id)
-                else:
-                    for reply in self.core.handle(msg, now_vehicle):
-                        self.router.send(reply, to=channel)
-            except (ValueError, TypeError, OverflowError) as err:
-                # A field that decodes but cannot be used (e.g. a NaN where an index belongs).
-                self._reject(f"bad_{kind.lower()}")
-                log.debug("dropped %s: %s", kind, err)
-        for reply, peer in self.missions.tick(now):
-            self.router.send(reply, to=peer)
-
-    def _mission_changed(self) -> None:
-        if not self.missions.changed:
-            return
-        self.missions.changed = False
-        self._persist_mission()
-        self.core.set_track(self.missions.track())
-        self.core.announce(f"Mission: {max(0, len(self.missions.items) - 1)} items")
-
-    def _param(self, msg: Any, channel: Any) -> None:
-        out = handle_param(msg, self.config)
-        if out.rejected is not None:
-            self._reject(out.rejected)
-        if out.warning is not None:
-            self.core.announce(out.warning, mavlink.MAV_SEVERITY_WARNING)
-        if out.config is not self.config:
-            self.config = out.config
-            self.core.apply_params(out.config.core_params())
-            self.navigator.params = out.config.navigation
-            if self.state_dir is not None:
-                parameters.save_overrides(self.state_dir / "params.toml", out.config, self._defaults)
-        for reply in out.to_sender:
-            self.router.send(reply, to=channel)
-        for reply in out.to_all:
-            self.router.send(reply)
-
     # ---- MAVLink out --------------------------------------------------------------------------
     def _health(self) -> telemetry.Health:
         now = time.monotonic()
@@ -388,7 +317,11 @@ class AutopilotApp:
 
     def run(self, should_stop: Callable[[], bool] = lambda: False) -> None:
         while not should_stop():
-            self.spin_once(timeout_s=0.02)
+            try:
+                self.spin_once(timeout_s=0.02)
+            except Exception as err:  # outside the control cycle (telemetry, DVL, bus): as in it
+                self._control_fault(err)
+                time.sleep(0.02)  # a fault that repeats every spin must not spin the CPU
 
     def close(self) -> None:
         self.dvl.close()

@@ -434,3 +434,35 @@ def test_arm_from_another_system_id_is_refused(tmp_path):
     finally:
         stranger.close()
         s.close()
+
+
+def test_a_command_whose_handler_raises_is_answered_failed_and_the_link_lives_on(session, monkeypatch):
+    """Issue 28: a COMMAND_LONG that raised got no ACK, and a bug outside the expected field errors
+    ended the process."""
+    core = session.loop.app.core
+    handle = core.handle
+
+    def broken(msg, now_s):
+        if msg.get_type() == "COMMAND_LONG" and msg.command == mavlink.MAV_CMD_DO_CHANGE_SPEED:
+            raise RuntimeError("a bug in a handler")
+        return handle(msg, now_s)
+
+    monkeypatch.setattr(core, "handle", broken)
+    ack = session.command(mavlink.MAV_CMD_DO_CHANGE_SPEED, 1, 0.5)
+    assert ack.result == mavlink.MAV_RESULT_FAILED
+    assert session.loop.app.rejected["failed_command_long"] == 1
+    assert session.command(mavlink.MAV_CMD_DO_SET_MODE, 1, Mode.POSHOLD).result == ACCEPTED
+
+
+def test_run_survives_a_fault_outside_the_control_cycle_with_thrusters_stopped(session, monkeypatch):
+    app = session.loop.app
+    calls = []
+
+    def broken() -> None:
+        calls.append(1)
+        raise RuntimeError("a bug in telemetry")
+
+    monkeypatch.setattr(app, "_periodic", broken)
+    app.run(should_stop=lambda: len(calls) >= 3)
+    assert app.faults == {"RuntimeError": 3} and not app.core.armed
+    assert any("Control fault (RuntimeError)" in t for _, t in app.core.take_events())
