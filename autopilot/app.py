@@ -29,6 +29,7 @@ from autopilot.gcs_failsafe import GcsFailsafe
 from autopilot.link import DEFAULT_RATES_HZ, Router, StreamScheduler
 from autopilot.mavlink_in import MavlinkIn
 from autopilot.mission import MissionServer, Origin
+from autopilot.pilot_failsafe import PilotFailsafe
 from autopilot.plan_worker import PlanWorker
 from autopilot.sonar_front import SonarFront
 from autopilot.vehicle import CycleOutput, VehicleCore
@@ -87,6 +88,7 @@ class AutopilotApp(MavlinkIn):
     _planner: PlanWorker | None = None
     bus: BusNode = field(init=False)
     gcs: GcsFailsafe = field(default_factory=GcsFailsafe)
+    pilot_fs: PilotFailsafe = field(default_factory=PilotFailsafe)
     # The telemetry streams' clock: the wall's, or the simulation's when a lockstep loop runs faster.
     stream_clock: Callable[[], float] = time.monotonic
 
@@ -185,6 +187,8 @@ class AutopilotApp(MavlinkIn):
             self._watchdog()
         self._check_bus()
         self.gcs.check(time.monotonic(), self.core, self.config.gcs_failsafe)
+        if self.core.last_stamp_s is not None:
+            self.pilot_fs.check(self.core.last_stamp_s, self.core, self.config.pilot_failsafe)
         self._periodic()
         self._account_load(time.monotonic() - t_busy)
         return ran

@@ -11,6 +11,7 @@ from autopilot.control import ControlParams
 from autopilot.gcs_failsafe import GcsFailsafeParams
 from autopilot.guidance import GuidanceParams
 from autopilot.link_policy import Commanders, parse_component
+from autopilot.pilot_failsafe import PilotFailsafeParams
 from autopilot.sonar_schedule import SCHEDULES, SweepSchedule, schedule
 from autopilot.sonar_steering import DEFAULT_STEERING, STEERING
 from autopilot.vehicle import CoreParams, FailsafeParams
@@ -262,6 +263,7 @@ class AutopilotConfig:
     guidance: GuidanceParams = field(default_factory=GuidanceParams)
     failsafe: FailsafeParams = field(default_factory=FailsafeParams)
     gcs_failsafe: GcsFailsafeParams = field(default_factory=GcsFailsafeParams)
+    pilot_failsafe: PilotFailsafeParams = field(default_factory=PilotFailsafeParams)
     mission: MissionSection = field(default_factory=MissionSection)
     origin: OriginSection = field(default_factory=OriginSection)
     sonar: SonarSection = field(default_factory=SonarSection)

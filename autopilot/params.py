@@ -98,6 +98,9 @@ PARAMS: tuple[ParamSpec, ...] = (
         "FS_PILOT_TIMEOUT", "failsafe", "pilot_input_timeout_s", REAL32, 0.1, 60, "pilot input timeout, s"
     ),
     ParamSpec(
+        "FS_PILOT_INPUT", "pilot_failsafe", "enable", INT32, 0, 2, "pilot lost: 0 off, 1 warn, 2 disarm"
+    ),
+    ParamSpec(
         "FS_GCS_ENABLE", "gcs_failsafe", "enable", INT32, 0, 3, "GCS lost: 0 off, 1 warn, 2 disarm, 3 hold"
     ),
     ParamSpec("FS_GCS_TIMEOUT", "gcs_failsafe", "timeout_s", REAL32, 1, 120, "GCS heartbeat timeout, s"),
