@@ -17,7 +17,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot import telemetry
 from autopilot.avoidance.types import Command
-from autopilot.companion.core import CompanionCore
+from autopilot.companion.core import SHADOW_PERIOD_S, STREAMS_HZ, CompanionCore
 from autopilot.companion.fc_view import FcView
 from autopilot.companion.mission_download import MissionDownload
 from autopilot.companion.takeover import FLYING, Stage, Takeover
@@ -35,10 +35,7 @@ from estimation.tracker import Tracker
 
 log = logging.getLogger(__name__)
 
-# What the companion asks the FC to stream (Hz), by MAV_CMD_SET_MESSAGE_INTERVAL.
-STREAMS_HZ = {"ATTITUDE": 20.0, "LOCAL_POSITION_NED": 10.0, "MISSION_CURRENT": 1.0, "HOME_POSITION": 0.5}
 SETPOINT = "SET_POSITION_TARGET_LOCAL_NED"
-SHADOW_PERIOD_S = 0.05  # the shadow's cycle, on the companion's clock
 # The shadow's own mode changes and turn points are the FC's to announce, not ours.
 SHADOW_QUIET = ("Mode ", "Armed", "Disarmed", "Reached turn point", "Track complete", "Navigation lost")
 

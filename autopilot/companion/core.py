@@ -22,6 +22,10 @@ from autopilot.modes import Mode
 from autopilot.vehicle import CoreParams, CycleOutput, VehicleCore
 from estimation.navigation import OwnShip
 
+# What the companion asks the FC to stream (Hz), by MAV_CMD_SET_MESSAGE_INTERVAL.
+STREAMS_HZ = {"ATTITUDE": 20.0, "LOCAL_POSITION_NED": 10.0, "MISSION_CURRENT": 1.0, "HOME_POSITION": 0.5}
+SHADOW_PERIOD_S = 0.05  # the shadow's cycle, on the companion's clock
+
 
 @dataclass
 class CompanionCore:

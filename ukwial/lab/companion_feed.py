@@ -22,16 +22,16 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot import telemetry
 from autopilot.avoidance.types import Command
-from autopilot.companion.core import CompanionCore
+from autopilot.companion.core import SHADOW_PERIOD_S, STREAMS_HZ, CompanionCore
 from autopilot.companion.fc_view import FcView
 from autopilot.companion.takeover import Takeover
 from autopilot.config import CompanionSection
 from autopilot.vehicle import CoreParams, CycleOutput, VehicleCore
 from estimation.navigation import OwnShip
 
-# The FC's streams to the companion (period, s): what ``autopilot.companion.app.STREAMS_HZ`` asks for.
-FC_STREAMS_S = {"HEARTBEAT": 1.0, "ATTITUDE": 0.05, "LOCAL_POSITION_NED": 0.1, "MISSION_CURRENT": 1.0}
-SHADOW_PERIOD_S = 0.05  # as the companion process cycles its shadow
+# The FC's streams to the companion (period, s): its heartbeat and what the companion asks for (the
+# home position aside: the runner gives the companion the track in the FC's frame).
+FC_STREAMS_S = {"HEARTBEAT": 1.0} | {k: 1.0 / hz for k, hz in STREAMS_HZ.items() if k != "HOME_POSITION"}
 
 
 @dataclass(frozen=True)
