@@ -79,6 +79,10 @@ class Received:
     stamp_s: float
 
 
+# The tail byte of every DroneCAN frame: start and end of transfer, toggle, transfer id.
+_START, _END, _TRANSFER_ID = 0x80, 0x40, 0x1F
+
+
 class BusDriver(AbstractDriver):  # type: ignore[misc]
     """dronecan's driver interface on a python-can bus: never blocks beyond the timeout it is given,
     never raises on a full queue or a frame that is not DroneCAN (both are counted in ``dropped``).
@@ -91,6 +95,7 @@ class BusDriver(AbstractDriver):  # type: ignore[misc]
         self.listen = listen
         self.sent_frames = 0
         self.budget = 10_000  # frames one receive burst may take before it yields
+        self._abandoned: tuple[int, int] | None = None  # (CAN id, transfer id) whose frames to skip
 
     def receive(self, timeout: float | None = None) -> CANFrame | None:
         if not self.listen or self.budget <= 0:
@@ -124,6 +129,17 @@ class BusDriver(AbstractDriver):  # type: ignore[misc]
                 return None
 
     def send_frame(self, frame: CANFrame) -> None:
+        """Queue one frame; once a frame of a multi-frame transfer fails, the rest of that transfer
+        is abandoned (counted as ``tx_abandoned``), as libcanard queues a transfer whole or not at
+        all: a transfer with a hole costs the bus and fails every receiver's toggle or CRC check."""
+        tail = frame.data[-1] if frame.data else 0
+        key = (frame.id, tail & _TRANSFER_ID)
+        if self._abandoned == key and not tail & _START:
+            self.dropped["tx_abandoned"] += 1
+            if tail & _END:
+                self._abandoned = None
+            return
+        self._abandoned = None
         msg = can.Message(arbitration_id=frame.id, data=bytes(frame.data), is_extended_id=True)
         try:
             self.bus.send(msg)
@@ -131,6 +147,8 @@ class BusDriver(AbstractDriver):  # type: ignore[misc]
             # A full queue on the bus is a status, not a crash: the next cycle sends afresh.
             self.dropped["tx_error"] += 1
             log.debug("CAN send failed: %s", err)
+            if not tail & _END:
+                self._abandoned = key
             return
         self.sent_frames += 1
 

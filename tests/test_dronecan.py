@@ -121,3 +121,43 @@ def test_can_spec_rejects_multicast():
     with pytest.raises(ConfigError):
         CanSpec.parse("udp_multicast:239.0.0.1")
     assert str(CanSpec.parse("socketcan:vcan0")) == "socketcan:vcan0"
+
+
+class _FailingBus(can.BusABC):
+    """A bus whose send fails on the frames it is told to (a full queue), recording the rest."""
+
+    def __init__(self, fail_at: set[int]) -> None:
+        super().__init__(channel="failing")
+        self.fail_at, self.calls, self.sent = fail_at, 0, []
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.calls += 1
+        if self.calls in self.fail_at:
+            raise can.CanOperationError("No buffer space available")
+        self.sent.append(msg)
+
+    def _recv_internal(self, timeout: float | None):
+        return None, False
+
+
+def test_a_transfer_with_a_failed_frame_is_abandoned_whole():
+    bus = _FailingBus(fail_at={2})
+    port = DroneCANPort(bus, node_id=10)
+    payload = dronecan.uavcan.equipment.esc.RawCommand(cmd=list(range(100, 2100, 100)))
+    frames = len(dronecan.transport.Transfer(payload=payload, source_node_id=10).to_frames())
+    assert frames >= 3
+    port.broadcast(payload)
+    assert len(bus.sent) == 1  # the first frame went out; the second failed; the rest were not sent
+    assert port.dropped["tx_error"] == 1 and port.dropped["tx_abandoned"] == frames - 2
+    port.broadcast(payload)  # the next transfer goes out whole, and a receiver takes it
+    assert len(bus.sent) == 1 + frames
+    channel = f"test-dronecan-{next(_n)}"
+    a = DroneCANPort(can.Bus(interface="virtual", channel=channel), node_id=10)
+    b = DroneCANPort(can.Bus(interface="virtual", channel=channel), node_id=20)
+    for msg in bus.sent:
+        a.bus.send(msg)
+    (r,) = b.poll()
+    assert list(r.payload.cmd) == list(range(100, 2100, 100))
+    a.close()
+    b.close()
+    port.close()

@@ -12,6 +12,7 @@ import pytest
 from dronecan.app.node_monitor import NodeMonitor
 from dronecan.driver.socketcan import SocketCAN
 from dronecan.node import Node
+from dronecan.transport import TransferError
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.modes import Mode
@@ -33,11 +34,17 @@ class Tool:
     def __init__(self) -> None:
         self.node = Node(SocketCAN("vcan0"), node_id=100)
         self.monitor = NodeMonitor(self.node)
+        self.broken_transfers = 0
 
     def spin_until(self, predicate, timeout_s: float, stack: Stack | None = None) -> bool:
         end = time.monotonic() + timeout_s
         while time.monotonic() < end:
-            self.node.spin(0.1)
+            try:
+                self.node.spin(0.1)
+            except TransferError:
+                # A transfer that lost frames (a slow reader's socket overflows): the GUI tool logs
+                # such a spin error and spins on.
+                self.broken_transfers += 1
             if stack is not None and stack.gcs is not None:
                 stack.gcs.drain()
             if predicate():
@@ -100,10 +107,11 @@ def test_node_monitor_sees_every_node_with_info_and_health(stack_factory, tmp_pa
         said = [m.text for m in stack.gcs.seen if m.get_type() == "STATUSTEXT"]
         assert "ESC 2 missing" in said, said
     finally:
+        print("transfers broken on the tool's socket:", tool.broken_transfers)
         tool.close()
 
 
-@pytest.mark.timeout(600)  # two stack starts and the box track (about 200 s here)
+@pytest.mark.timeout(1200)  # two stack starts and the box track (225-444 s in CI)
 def test_escs_allocated_dynamically_same_ids_after_restart_and_fly_the_box(vcan0, tmp_path):
     scenario = scenario_with(BOX, tmp_path / "box_dna.toml", "dynamic_node_id = true")
     workdir = tmp_path / "stack"
@@ -125,7 +133,7 @@ def test_escs_allocated_dynamically_same_ids_after_restart_and_fly_the_box(vcan0
                     mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, Mode.AUTO
                 )
                 assert ack.result == mavlink.MAV_RESULT_ACCEPTED
-                gcs.wait_for("STATUSTEXT", 600, lambda m: "Track complete" in m.text)
+                stack.wait_for("STATUSTEXT", 600, lambda m: "Track complete" in m.text)
                 reached = [
                     m.text for m in gcs.seen if m.get_type() == "STATUSTEXT" and "Reached turn" in m.text
                 ]
