@@ -8,6 +8,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -164,6 +165,39 @@ class Stack:
             if self.gcs is not None:
                 self.gcs.drain()
             time.sleep(0.2)
+
+    def wait_for(
+        self,
+        kind: str,
+        sim_s: float,
+        predicate: Callable[[Any], bool] = lambda m: True,
+        gcs: GroundStation | None = None,
+        stall_s: float = 120.0,
+    ) -> Any:
+        """The ground station's first matching message within ``sim_s`` of simulated time. A slow
+        machine stretches the budget in wall time but cannot fail it; a simulation that stops
+        advancing for ``stall_s`` of wall time, or a SITL that dies, does."""
+        station = gcs if gcs is not None else self.gcs
+        assert station is not None, "start() the stack first"
+        end = self.sim_time() + sim_s
+        seen_t, seen_at = self.sim_time(), time.monotonic()
+        while True:
+            try:
+                return station.wait_for(kind, 1.0, predicate)
+            except TimeoutError:
+                pass
+            t, now = self.sim_time(), time.monotonic()
+            if t >= end:
+                kinds = sorted({m.get_type() for m in station.seen})
+                raise TimeoutError(f"no {kind} within {sim_s} s simulated (at t={t:.1f} s); saw {kinds}")
+            if t > seen_t:
+                seen_t, seen_at = t, now
+            elif now - seen_at > stall_s:
+                raise TimeoutError(f"simulation stalled at t={t:.1f} s for {stall_s} s waiting for {kind}")
+            if self.sitl is not None and self.sitl.poll() is not None:
+                raise RuntimeError("SITL died:\n" + self.logs())
+            if station is not self.gcs and self.gcs is not None:
+                self.gcs.drain()
 
     def logs(self) -> str:
         parts = []

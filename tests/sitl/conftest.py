@@ -13,9 +13,9 @@ import pytest
 
 from ukwial.stack import ROOT, Stack
 
-# pytest's 300 s (pyproject) guards against a hang. A SITL test's wall time follows the machine: the
-# abeam encounter took 299 s in one CI run, and all three encounters passed 300 s on a loaded one.
-SITL_TIMEOUT_S = 600
+# A SITL test's waits are budgets of simulated time (Stack.wait_for), since its wall time follows the
+# machine (x0.3 in one CI run); this cap only catches a hang that the stall check misses.
+SITL_TIMEOUT_S = 1200
 
 
 def pytest_collection_modifyitems(items):

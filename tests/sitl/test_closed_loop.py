@@ -59,7 +59,7 @@ def test_auto_track_over_vcan0_lockstep(stack_factory):
     assert gcs.connect().type == mavlink.MAV_TYPE_SUBMARINE
     stack.wait_sim_time(3.0, 60)  # navigation converges on the first DVL reports
     arm_and_mode(gcs, Mode.AUTO)
-    gcs.wait_for("STATUSTEXT", 400, lambda m: "Track complete" in m.text)
+    stack.wait_for("STATUSTEXT", 400, lambda m: "Track complete" in m.text)
     scenario = Scenario.load(stack.scenario)
     points = list(scenario.track.points)
     reached = [m.text for m in gcs.seen if m.get_type() == "STATUSTEXT" and "Reached turn point" in m.text]

@@ -45,7 +45,7 @@ def _distance(s) -> float:
 
 # Three processes on user-mode Linux's one CPU and a 3-item mission: 440 s at x0.9; this machine at
 # its slowest (half its CPU stolen by the host) ran it at x0.2.
-@pytest.mark.timeout(1200)
+@pytest.mark.timeout(1800)
 def test_companion_flies_the_fc_in_guided_for_p1_and_the_mission_resumes_at_its_item(stack_factory, tmp_path):
     stack = stack_factory(lockstep=True, scenario=_scenario(tmp_path))
     link = f"udpin:127.0.0.1:{free_port()}"
@@ -103,7 +103,7 @@ def _fly(stack, gcs) -> None:
             break
         stack.wait_sim_time(stack.sim_time() + 0.5, 30)
     assert gcs.command(mavlink.MAV_CMD_DO_SET_MODE, 1, Mode.AUTO).result == mavlink.MAV_RESULT_ACCEPTED
-    gcs.wait_for("MISSION_ITEM_REACHED", 1000, lambda m: m.seq == len(TRACK))
+    stack.wait_for("MISSION_ITEM_REACHED", 600, lambda m: m.seq == len(TRACK))
     gcs.drain()
     truth = stack.truth()
 

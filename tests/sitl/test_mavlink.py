@@ -60,7 +60,7 @@ def test_pymavlink_mission_parameters_and_restart(stack_factory):
     assert gcs.command(mavlink.MAV_CMD_DO_SET_MODE, 1, Mode.AUTO).result == ACCEPTED
     hb = gcs.wait_for("HEARTBEAT", 10, lambda m: m.custom_mode == Mode.AUTO)
     assert mavutil.mode_string_v10(hb) == "AUTO"
-    gcs.wait_for("MISSION_ITEM_REACHED", 400, lambda m: m.seq == 4)
+    stack.wait_for("MISSION_ITEM_REACHED", 400, lambda m: m.seq == 4)
     reached = [m.seq for m in gcs.seen if m.get_type() == "MISSION_ITEM_REACHED"]
     assert reached == [1, 2, 3, 4]
     # The parameter changed behaviour: the cruise speed on the straight part of the first leg.

@@ -117,7 +117,7 @@ def test_signed_ground_station_flies_unsigned_does_nothing(vcan0, tmp_path):
             mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, Mode.AUTO
         )
         assert ack.result == mavlink.MAV_RESULT_ACCEPTED and ack.get_signed()
-        signed.wait_for("STATUSTEXT", 400, lambda m: "Track complete" in m.text)
+        stack.wait_for("STATUSTEXT", 400, lambda m: "Track complete" in m.text, gcs=signed)
         reached = sorted({m.seq for m in signed.seen if m.get_type() == "MISSION_ITEM_REACHED"})
         assert reached == list(range(1, len(items)))
         counters = {m.name: m.value for m in signed.seen if m.get_type() == "NAMED_VALUE_INT"}

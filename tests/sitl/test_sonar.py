@@ -41,9 +41,9 @@ def test_encounter_over_vcan0(stack_factory, tmp_path, d_b):
     stack.config = tmp_path / "avoidance.toml"
     stack.config.write_text(f"[avoidance]\nsafe_distance_m = {d_b}\n")
     gcs = _armed_in_auto(stack)
-    first = gcs.wait_for("AIS_VESSEL", 300)
+    first = stack.wait_for("AIS_VESSEL", 300)
     t_first = stack.sim_time()
-    reached = gcs.wait_for("MISSION_ITEM_REACHED", 600)
+    reached = stack.wait_for("MISSION_ITEM_REACHED", 600)
     t_end = stack.sim_time()
     gcs.drain()
     truth = stack.truth()
@@ -198,9 +198,9 @@ def test_a_contact_on_a_collision_course_from_abeam_is_seen_and_avoided_over_vca
     stack.config = tmp_path / "avoidance.toml"
     stack.config.write_text(f'[avoidance]\nsafe_distance_m = {d_b}\n[sonar]\nschedule = "survey"\n')
     gcs = _armed_in_auto(stack)
-    gcs.wait_for("AIS_VESSEL", 300)
+    stack.wait_for("AIS_VESSEL", 300)
     t_first = stack.sim_time()
-    gcs.wait_for("MISSION_ITEM_REACHED", 600)
+    stack.wait_for("MISSION_ITEM_REACHED", 600)
     gcs.drain()
     truth = stack.truth()
     # It was abeam, outside the bow's sector, until it was confirmed.
