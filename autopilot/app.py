@@ -37,6 +37,7 @@ from drivers.ahrs import AhrsDecodeError, ahrs_from_dronecan
 from drivers.canbus import PRIORITY_HIGH, DroneCANPort, data_type_id
 from drivers.dvl import DvlClient, DvlVelocity
 from drivers.ping360 import Ping360Client
+from drivers.sd_notify import ServiceNotifier
 from drivers.thrusters import ESC_COUNT, EscStatusSample, esc_status_from_dronecan, raw_command
 from drivers.tlog import JsonLinesWriter
 from estimation.contacts import ContactEstimate
@@ -319,13 +320,24 @@ class AutopilotApp(MavlinkIn):
             for m in msg if isinstance(msg, list) else [msg] if msg is not None else []:
                 self.router.send(m)
 
-    def run(self, should_stop: Callable[[], bool] = lambda: False) -> None:
-        while not should_stop():
-            try:
-                self.spin_once(timeout_s=0.02)
-            except Exception as err:  # outside the control cycle (telemetry, DVL, bus): as in it
-                self._control_fault(err)
-                time.sleep(0.02)  # a fault that repeats every spin must not spin the CPU
+    def run(
+        self, should_stop: Callable[[], bool] = lambda: False, service: ServiceNotifier | None = None
+    ) -> None:
+        """The loop; ``service`` hears READY=1 as it starts and WATCHDOG=1 from every pass, faulted
+        ones too: a fault is the control-fault path's to handle, a loop that stops passing systemd's."""
+        service = service if service is not None else ServiceNotifier(None, None)
+        service.ready()
+        try:
+            while not should_stop():
+                try:
+                    self.spin_once(timeout_s=0.02)
+                except Exception as err:  # outside the control cycle (telemetry, DVL, bus): as in it
+                    self._control_fault(err)
+                    time.sleep(0.02)  # a fault that repeats every spin must not spin the CPU
+                service.kick(time.monotonic())
+        finally:
+            service.stopping()
+            service.close()
 
     def close(self) -> None:
         self.dvl.close()

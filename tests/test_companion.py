@@ -219,3 +219,35 @@ def test_avd_enable_to_component_196_stands_the_companion_down_and_up_over_udp(t
     finally:
         tx.close()
         app.close()
+
+
+def test_a_pass_that_raises_is_counted_and_the_loop_goes_on_kicking_the_watchdog(tmp_path, monkeypatch):
+    import socket
+
+    from autopilot.config import AutopilotConfig, CompanionSection, SonarSection
+    from drivers.sd_notify import ServiceNotifier
+    from ukwial.runtime import build_companion
+    from ukwial.stack import free_port
+
+    config = AutopilotConfig(
+        companion=CompanionSection(fc=f"udpin:127.0.0.1:{free_port()}"), sonar=SonarSection(enabled=False)
+    )
+    app = build_companion(config, state_dir=tmp_path)
+    passes = []
+
+    def broken(idle_s: float = 0.0) -> None:
+        passes.append(1)
+        if len(passes) % 2:
+            raise RuntimeError("a bug in the shadow")
+
+    monkeypatch.setattr(app, "spin_once", broken)
+    systemd = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    systemd.bind(str(tmp_path / "notify"))
+    try:
+        service = ServiceNotifier(str(tmp_path / "notify"), watchdog_interval_s=0.0)
+        app.run(should_stop=lambda: len(passes) >= 6, service=service)
+        assert app.faults == 3
+        assert service.sent == {"READY=1": 1, "WATCHDOG=1": 6, "STOPPING=1": 1}
+    finally:
+        systemd.close()
+        app.close()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import logging
+import os
 import signal
 import sys
 from pathlib import Path
@@ -13,6 +14,7 @@ from autopilot.sonar_schedule import SCHEDULES
 from autopilot.sonar_steering import DEFAULT_STEERING, STEERING
 from drivers.config import CanSpec, parse_host_port
 from drivers.errors import UkwialError
+from drivers.sd_notify import ServiceNotifier
 from estimation.params import TrackerParams
 
 log = logging.getLogger("ukwial")
@@ -92,7 +94,7 @@ def _cmd_autopilot(args: argparse.Namespace) -> int:
     stop = _StopFlag()
     log.info("autopilot on %s, MAVLink %s", can or config.can.bus, ", ".join(config.mavlink.endpoints))
     try:
-        app.run(should_stop=stop)
+        app.run(should_stop=stop, service=ServiceNotifier.from_environment(os.environ, os.getpid()))
     finally:
         app.close()
     log.info(
@@ -121,7 +123,7 @@ def _cmd_companion(args: argparse.Namespace) -> int:
     stop = _StopFlag()
     log.info("companion on %s as component %d", companion.fc, companion.component_id)
     try:
-        app.run(should_stop=stop)
+        app.run(should_stop=stop, service=ServiceNotifier.from_environment(os.environ, os.getpid()))
     finally:
         app.close()
     import numpy as np

@@ -29,6 +29,7 @@ from autopilot.plan_worker import PlanWorker
 from autopilot.sonar_front import SonarFront
 from autopilot.vehicle import CycleOutput, VehicleCore
 from drivers.ping360 import Ping360Client
+from drivers.sd_notify import ServiceNotifier
 from drivers.tlog import JsonLinesWriter
 from estimation.navigation import OwnShip
 from estimation.tracker import Tracker
@@ -51,6 +52,7 @@ class CompanionApp:
     download: MissionDownload = field(init=False)
     sonar_front: SonarFront = field(init=False)
     rejected: Counter[str] = field(default_factory=Counter)
+    faults: int = 0  # passes of the loop that raised
     _planner: PlanWorker | None = None
     _next_cycle_s: float = 0.0
     _next_heartbeat_s: float = 0.0
@@ -124,9 +126,25 @@ class CompanionApp:
         if idle_s > 0:
             time.sleep(idle_s)  # never a busy loop: on a vehicle, and in one-CPU SITL, it starves the rest
 
-    def run(self, should_stop: Callable[[], bool] = lambda: False) -> None:
-        while not should_stop():
-            self.spin_once()
+    def run(
+        self, should_stop: Callable[[], bool] = lambda: False, service: ServiceNotifier | None = None
+    ) -> None:
+        """The loop, as the autopilot's: READY=1, WATCHDOG=1 from every pass, STOPPING=1. A pass that
+        raises is logged and counted (``faults``): the FC holds on its own when setpoints stop."""
+        service = service if service is not None else ServiceNotifier(None, None)
+        service.ready()
+        try:
+            while not should_stop():
+                try:
+                    self.spin_once()
+                except Exception:
+                    self.faults += 1
+                    log.exception("companion pass failed (%d so far)", self.faults)
+                    time.sleep(0.02)  # a fault that repeats every pass must not spin the CPU
+                service.kick(time.monotonic())
+        finally:
+            service.stopping()
+            service.close()
 
     def _reject(self, reason: str) -> None:
         self.rejected[reason] += 1
