@@ -13,6 +13,7 @@ endpoint (or only to the peer a reply is for).
 from __future__ import annotations
 
 import logging
+import math
 from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any
@@ -125,6 +126,7 @@ class Router:
             self.tlog.close()
 
 
+MAX_STREAM_HZ = 50.0  # GCS_MAVLINK::handle_request_data_stream caps a stream at 50 Hz
 # MAV_DATA_STREAM groups as ArduPilot maps them (GCS_MAVLink's stream tables), for REQUEST_DATA_STREAM.
 DATA_STREAMS: dict[int, tuple[str, ...]] = {
     mavlink.MAV_DATA_STREAM_EXTENDED_STATUS: (
@@ -187,10 +189,15 @@ class StreamScheduler:
         self.defaults_hz = dict(self.rates_hz)
 
     def set_rate(self, name: str, rate_hz: float) -> None:
+        """The one check of a stream rate whatever asked (SET_MESSAGE_INTERVAL, REQUEST_DATA_STREAM,
+        the companion): capped at ``MAX_STREAM_HZ`` as ArduPilot caps it; a rate that is not a
+        number changes nothing."""
+        if math.isnan(rate_hz):
+            return
         if rate_hz <= 0:
             self.rates_hz.pop(name, None)
         else:
-            self.rates_hz[name] = rate_hz
+            self.rates_hz[name] = min(rate_hz, MAX_STREAM_HZ)
         self._next.pop(name, None)
 
     def reset(self, name: str) -> None:

@@ -33,7 +33,7 @@ def link_command(msg: Any, streams: StreamScheduler, build: Callable[[str], Any]
         elif interval_us < 0:
             streams.set_rate(name, 0.0)
         else:
-            streams.set_rate(name, min(50.0, 1e6 / interval_us))
+            streams.set_rate(name, 1e6 / interval_us)
     elif cmd in (mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
         name = (
             "AUTOPILOT_VERSION" if cmd != mavlink.MAV_CMD_REQUEST_MESSAGE else message_name(int(msg.param1))
