@@ -79,6 +79,7 @@ class AutopilotApp(MavlinkIn):
     _defaults: AutopilotConfig = field(init=False)
     _last_ahrs_wall_s: float = field(default_factory=time.monotonic)
     _failsafe_active: bool = False
+    _ahrs_resyncs: int = 0
     _fault_active: bool = False
     _reported: int = 0
     _last_zero_wall_s: float = 0.0
@@ -166,8 +167,12 @@ class AutopilotApp(MavlinkIn):
                     self._reject("ahrs_invalid")
                     log.debug("AHRS rejected: %s", err)
                     continue
+                if not self.navigator.on_ahrs(sample):
+                    continue  # its clock went back or jumped: no control on it; the AHRS timeout runs
                 self._last_ahrs_wall_s = time.monotonic()
-                self.navigator.on_ahrs(sample)
+                if self.navigator.ahrs_clock.resyncs != self._ahrs_resyncs:
+                    self._ahrs_resyncs = self.navigator.ahrs_clock.resyncs
+                    self.core.announce("AHRS clock reset: navigation re-synced", mavlink.MAV_SEVERITY_WARNING)
                 self._fuse_dvl()
                 self._handle_mavlink()
                 c0 = time.perf_counter()

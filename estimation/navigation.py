@@ -15,6 +15,7 @@ from filterpy.kalman import KalmanFilter
 
 from drivers.ahrs import AhrsSample
 from drivers.dvl import DvlVelocity
+from estimation.sensor_clock import SensorClock
 
 
 @dataclass(frozen=True)
@@ -22,11 +23,14 @@ class NavigationParams:
     accel_noise_mps2: float = 0.3  # spectral density sqrt of the white acceleration driving the velocity
     dvl_sigma_floor_mps: float = 0.003
     max_dvl_age_s: float = 1.0  # no valid DVL for this long: navigation degraded
-    max_ahrs_age_s: float = 0.25
+    max_clock_step_s: float = 1.0  # a sensor stamp further on than this from the last is a jump
+    clock_resync_s: float = 1.0  # a steady run of rejected AHRS stamps this long is its new clock
 
     def validate(self) -> None:
         if self.accel_noise_mps2 <= 0 or self.dvl_sigma_floor_mps <= 0:
             raise ValueError("noise figures must be positive")
+        if not (0.0 < self.max_clock_step_s <= 10.0 and 0.0 < self.clock_resync_s <= 10.0):
+            raise ValueError("max_clock_step_s and clock_resync_s must be in (0, 10] s")
 
 
 @dataclass(frozen=True)
@@ -68,8 +72,10 @@ class Navigator:
     ahrs: AhrsSample | None = None
     last_dvl_s: float = -math.inf
     rejected: dict[str, int] = field(default_factory=dict)
+    ahrs_clock: SensorClock = field(init=False)
 
     def __post_init__(self) -> None:
+        self.ahrs_clock = SensorClock(self.params.max_clock_step_s, self.params.clock_resync_s)
         self.reset(0.0, 0.0)
 
     def reset(self, north_m: float, east_m: float) -> None:
@@ -100,23 +106,32 @@ class Navigator:
         self.kf.predict(F=F, Q=Q)
         self.stamp_s = t_s
 
-    def on_ahrs(self, sample: AhrsSample) -> None:
-        if self.ahrs is not None and sample.stamp_s < self.ahrs.stamp_s:
-            self._reject("ahrs_out_of_order")
-            return
+    def on_ahrs(self, sample: AhrsSample) -> bool:
+        """Take a sample (True), or reject it (False, counted) when its clock went back or jumped."""
+        verdict = self.ahrs_clock.judge(sample.stamp_s)
+        if verdict in ("backwards", "ahead"):
+            self._reject(f"ahrs_{verdict}")
+            return False
+        if verdict == "resynced":
+            self._reject("ahrs_resynced")  # taken, and counted beside the rejections it ends
         self.ahrs = sample
-        self._predict_to(sample.stamp_s)
+        self._predict_to(self.ahrs_clock.time_s(sample.stamp_s))
+        return True
 
-    def on_dvl(self, report: DvlVelocity) -> None:
+    def on_dvl(self, report: DvlVelocity) -> bool:
         if not report.valid:
             self._reject("dvl_invalid")
-            return
+            return False
         if self.ahrs is None:
             self._reject("dvl_before_ahrs")
-            return
+            return False
+        # The DVL's stamps are on the navigation's time line (the AHRS's as it started).
         if self.stamp_s is not None and report.stamp_s < self.stamp_s - 0.5:
             self._reject("dvl_stale")
-            return
+            return False
+        if self.stamp_s is not None and report.stamp_s > self.stamp_s + self.params.max_clock_step_s:
+            self._reject("dvl_ahead")  # taken, it would keep the DVL "fresh" until that time came
+            return False
         # Reports a few ms later than the last AHRS sample are applied at the filter's time: the
         # velocity changes by far less than its noise within one AHRS period.
         sigma = max(report.fom_mps / 2.0, self.params.dvl_sigma_floor_mps)
@@ -127,6 +142,7 @@ class Navigator:
         # filterpy's update is not in Joseph form; keep P symmetric.
         self.kf.P = 0.5 * (self.kf.P + self.kf.P.T)
         self.last_dvl_s = report.stamp_s
+        return True
 
     def solution(self) -> OwnShip | None:
         if self.ahrs is None or self.stamp_s is None:

@@ -64,6 +64,7 @@ class AhrsSpec:
     gyro_noise_dps: float = 0.05
     gyro_bias_dps: float = 0.02
     node_id: int = 30
+    clock_reset_at_s: float = -1.0  # fault: the node's clock restarts from 0 here (a reboot); -1 never
 
 
 @dataclass(frozen=True)
@@ -75,6 +76,7 @@ class DvlSpec:
     noise_mps: float = 0.003
     altitude_m: float = 8.0
     dropout_probability: float = 0.0
+    future_stamp_at_s: float = -1.0  # fault: the first report from here is stamped 600 s on; -1 never
 
 
 @dataclass(frozen=True)

@@ -57,6 +57,7 @@ class Simulator:
     ahrs_noise: AhrsNoise = field(init=False)
     B: np.ndarray = field(init=False)
     _dr: np.ndarray = field(init=False)
+    _future_stamp_sent: bool = False
 
     def __post_init__(self) -> None:
         s = self.scenario
@@ -116,14 +117,21 @@ class Simulator:
 
     def ahrs(self) -> AhrsSample:
         heading, rate = self.ahrs_noise.measure(float(self.x[2]), float(self.x[5]), self.rng)
-        return AhrsSample(stamp_s=self.t_s, heading_rad=heading, yaw_rate_radps=rate)
+        reset = self.scenario.sensors.ahrs.clock_reset_at_s
+        stamp = self.t_s - reset if 0.0 <= reset <= self.t_s else self.t_s
+        return AhrsSample(stamp_s=stamp, heading_rad=heading, yaw_rate_radps=rate)
 
     def dvl_velocity(self) -> DvlVelocity:
         sigma = self.scenario.sensors.dvl.noise_mps
         valid = bool(self.rng.random() >= self.scenario.sensors.dvl.dropout_probability)
         vx, vy = (float(v) + float(self.rng.normal(0.0, sigma)) for v in self.x[3:5])
+        future = self.scenario.sensors.dvl.future_stamp_at_s
+        stamp = self.t_s
+        if 0.0 <= future <= self.t_s and not self._future_stamp_sent:
+            self._future_stamp_sent = True
+            stamp += 600.0
         return DvlVelocity(
-            stamp_s=self.t_s,
+            stamp_s=stamp,
             vx_mps=vx if valid else 0.0,
             vy_mps=vy if valid else 0.0,
             vz_mps=float(self.rng.normal(0.0, sigma)),
