@@ -181,10 +181,13 @@ class AutopilotApp(MavlinkIn):
                     self.core.announce(late, mavlink.MAV_SEVERITY_WARNING)
             elif r.data_type_id == ESC_STATUS_DTID:
                 s = esc_status_from_dronecan(r.payload, time.monotonic())
-                if 0 <= s.esc_index < ESC_COUNT:
-                    self.esc_status[s.esc_index] = s
-                else:
+                found = self.bus.escs.found.get(r.source_node_id)
+                if not 0 <= s.esc_index < ESC_COUNT:
                     self._reject("esc_index")
+                elif found is None or found.esc_index != s.esc_index:
+                    self._reject("esc_status_not_from_that_esc")  # another node's word for an ESC
+                else:
+                    self.esc_status[s.esc_index] = s
             elif r.data_type_id == NODE_STATUS_DTID:
                 self.nodes_seen[r.source_node_id] = r.stamp_s
         if not ran:

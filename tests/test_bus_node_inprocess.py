@@ -147,3 +147,39 @@ def test_restart_node_on_the_autopilot_is_refused_while_armed():
         monitor.close()
         tool.close()
         loop.close()
+
+
+def test_esc_status_counts_only_from_the_esc_found_at_that_index():
+    """A node that is not the ESC at an index (another device, or an ESC claiming its neighbour's
+    index) cannot stand in for that ESC's health or telemetry."""
+    loop = InProcessLoop(scenario(), AutopilotConfig())
+    impostor = DroneCANPort(can.Bus(interface="virtual", channel=loop.channel), 77)
+    try:
+        loop.run_until(2.0)
+        at_index = {f.esc_index: nid for nid, f in loop.app.bus.escs.found.items()}
+        assert sorted(at_index) == list(range(6))
+        before = loop.app.esc_status[0]
+
+        def status(index: int, rpm: int):
+            import dronecan
+
+            return dronecan.uavcan.equipment.esc.Status(
+                error_count=0, voltage=1.0, current=99.0, temperature=300.0, rpm=rpm,
+                power_rating_pct=100, esc_index=index,
+            )  # fmt: skip
+
+        impostor.broadcast(status(0, 12345))  # node 77 is no ESC
+        loop.app.spin_once(timeout_s=0.0)
+        assert loop.app.esc_status[0].rpm != 12345 and loop.app.esc_status[0].stamp_s >= before.stamp_s
+        assert loop.app.rejected["esc_status_not_from_that_esc"] == 1
+        neighbour = DroneCANPort(can.Bus(interface="virtual", channel=loop.channel), at_index[1])
+        neighbour.broadcast(status(0, 23456))  # the ESC at index 1 speaking for index 0
+        loop.app.spin_once(timeout_s=0.0)
+        neighbour.close()
+        assert loop.app.esc_status[0].rpm != 23456
+        assert loop.app.rejected["esc_status_not_from_that_esc"] == 2
+        loop.run_until(4.0)
+        assert loop.app._health().escs  # the real ESCs go on reporting
+    finally:
+        impostor.close()
+        loop.close()
