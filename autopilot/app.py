@@ -45,6 +45,13 @@ from estimation.navigation import Navigator
 from estimation.tracker import Tracker
 
 log = logging.getLogger(__name__)
+# What the ground station is told as the CAN controller's error frames change its state.
+CAN_STATE_TEXT = {
+    "bus_off": ("CAN bus off: thrusters unreachable", mavlink.MAV_SEVERITY_CRITICAL),
+    "passive": ("CAN error passive: bus in trouble", mavlink.MAV_SEVERITY_WARNING),
+    "warning": ("CAN error warning", mavlink.MAV_SEVERITY_NOTICE),
+    "active": ("CAN bus back to error active", mavlink.MAV_SEVERITY_INFO),
+}
 
 AHRS_DTID = data_type_id(dronecan.uavcan.equipment.ahrs.Solution)
 ESC_STATUS_DTID = data_type_id(dronecan.uavcan.equipment.esc.Status)
@@ -80,6 +87,7 @@ class AutopilotApp(MavlinkIn):
     _last_ahrs_wall_s: float = field(default_factory=time.monotonic)
     _failsafe_active: bool = False
     _ahrs_resyncs: int = 0
+    _can_state: str = "active"
     _fault_active: bool = False
     _reported: int = 0
     _last_zero_wall_s: float = 0.0
@@ -203,12 +211,17 @@ class AutopilotApp(MavlinkIn):
         return ran
 
     def _check_bus(self) -> None:
-        """NodeStatus says how we are; a lost ESC is announced."""
+        """NodeStatus says how we are; a lost ESC, and each change of the CAN controller's state that
+        its error frames report, is announced."""
         ahrs_ok = not self._failsafe_active and self.navigator.solution() is not None
         for problem in self.bus.update(
             ahrs_ok=ahrs_ok, control_ok=not self._fault_active, armed=self.core.armed
         ):
             self.core.announce(problem, mavlink.MAV_SEVERITY_WARNING)
+        state = self.can_port.controller.state
+        if state != self._can_state:
+            self._can_state = state
+            self.core.announce(*CAN_STATE_TEXT[state])
 
     def _account_load(self, busy_s: float) -> None:
         self._busy_s += busy_s
@@ -292,6 +305,7 @@ class AutopilotApp(MavlinkIn):
             len(self.esc_status) >= 4
             and all(now - s.stamp_s < ESC_STALE_S for s in self.esc_status.values())
             and not self.bus.problems
+            and self._can_state != "bus_off"
         )
         return telemetry.Health(
             ahrs=not self._failsafe_active and own is not None,

@@ -23,6 +23,7 @@ from dronecan.driver.common import AbstractDriver, CANFrame
 from dronecan.node import Node
 from dronecan.transport import Frame, Transfer
 
+from drivers.can_errors import ControllerState
 from drivers.config import CanSpec
 from drivers.errors import DriverError
 
@@ -88,10 +89,18 @@ class BusDriver(AbstractDriver):  # type: ignore[misc]
     never raises on a full queue or a frame that is not DroneCAN (both are counted in ``dropped``).
     ``listen=False`` makes a send-only driver for a node that shares another's receiving socket."""
 
-    def __init__(self, bus: can.BusABC, dropped: Counter[str], *, listen: bool = True) -> None:
+    def __init__(
+        self,
+        bus: can.BusABC,
+        dropped: Counter[str],
+        *,
+        listen: bool = True,
+        controller: ControllerState | None = None,
+    ) -> None:
         super().__init__()
         self.bus = bus
         self.dropped = dropped
+        self.controller = controller if controller is not None else ControllerState()
         self.listen = listen
         self.sent_frames = 0
         self.budget = 10_000  # frames one receive burst may take before it yields
@@ -112,7 +121,12 @@ class BusDriver(AbstractDriver):  # type: ignore[misc]
                 return None
             wait = 0.0
             self.budget -= 1
-            if not msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame or msg.is_fd:
+            if msg.is_error_frame:
+                self.dropped["error_frame"] += 1
+                state = self.controller.on_error_frame(msg.arbitration_id, bytes(msg.data))
+                if state is not None:  # once per change: a bus in trouble sends these by the thousand
+                    log.warning("CAN controller %s (error frames: %s)", state, dict(self.controller.counts))
+            elif not msg.is_extended_id or msg.is_remote_frame or msg.is_fd:
                 self.dropped["not_dronecan"] += 1
             elif not msg.data or len(msg.data) > 8:
                 self.dropped["empty_frame" if not msg.data else "not_dronecan"] += 1
@@ -248,13 +262,14 @@ class DroneCANPort:
     node_id: int | None
     info: Any = None
     dropped: Counter[str] = field(default_factory=Counter)
+    controller: ControllerState = field(default_factory=ControllerState)  # from the error frames
     node: CanNode = field(init=False)
     members: dict[int, CanNode] = field(default_factory=dict)
     _driver: BusDriver = field(init=False)
     _received: list[Received] = field(default_factory=list)
 
     def __post_init__(self) -> None:
-        self._driver = BusDriver(self.bus, self.dropped)
+        self._driver = BusDriver(self.bus, self.dropped, controller=self.controller)
         self.node = CanNode(self._driver, self.node_id, node_info=self.info)
         self.node.add_transfer_hook(self._on_transfer)
         if self.node_id:

@@ -1,0 +1,74 @@
+"""SocketCAN error frames read as the controller's state (``drivers/can_errors.py``), counted by the
+port, and reported by the autopilot once per change: bus-off clears the thrusters' health."""
+
+from __future__ import annotations
+
+import can
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from autopilot.config import AutopilotConfig
+from drivers.can_errors import ControllerState
+from drivers.canbus import DroneCANPort
+from sitl.scenario import Scenario, SimSpec, TrackSpec
+from ukwial.demo import InProcessLoop
+
+BUS_OFF = can.Message(arbitration_id=0x040, data=bytes(8), is_error_frame=True)
+RESTARTED = can.Message(arbitration_id=0x100, data=bytes(8), is_error_frame=True)
+PASSIVE = can.Message(arbitration_id=0x004, data=bytes([0, 0x20, 0, 0, 0, 0, 0, 0]), is_error_frame=True)
+NO_ACK = can.Message(arbitration_id=0x020 | 0x080, data=bytes(8), is_error_frame=True)
+
+
+def test_states_from_the_error_classes_and_the_controller_byte():
+    c = ControllerState()
+    assert c.on_error_frame(NO_ACK.arbitration_id, NO_ACK.data) is None  # counted, no change
+    assert c.on_error_frame(PASSIVE.arbitration_id, PASSIVE.data) == "passive"
+    assert c.on_error_frame(PASSIVE.arbitration_id, PASSIVE.data) is None  # said once
+    assert c.on_error_frame(BUS_OFF.arbitration_id, BUS_OFF.data) == "bus_off"
+    assert c.on_error_frame(RESTARTED.arbitration_id, RESTARTED.data) == "active"
+    assert c.counts == {"no_ack": 1, "bus_error": 1, "controller": 2, "bus_off": 1, "restarted": 1}
+    # Short or empty data does not raise.
+    assert c.on_error_frame(0x004, b"") is None
+
+
+def test_the_port_counts_error_frames_and_keeps_the_state(tmp_path):
+    channel = f"can-errors-{id(tmp_path)}"
+    tx = can.Bus(interface="virtual", channel=channel)
+    port = DroneCANPort(can.Bus(interface="virtual", channel=channel), node_id=10)
+    try:
+        for _ in range(1000):
+            tx.send(NO_ACK)
+        tx.send(BUS_OFF)
+        assert port.poll() == []
+        assert port.dropped["error_frame"] == 1001 and port.controller.state == "bus_off"
+    finally:
+        port.close()
+        tx.shutdown()
+
+
+def test_the_autopilot_says_bus_off_once_clears_the_thrusters_health_and_says_it_back(tmp_path):
+    scenario = Scenario(
+        name="bus-off", track=TrackSpec(points=[[30.0, 0.0]]), sim=SimSpec(duration_s=120, seed=2)
+    )
+    loop = InProcessLoop(scenario, AutopilotConfig(), state_dir=tmp_path)
+    tx = can.Bus(interface="virtual", channel=loop.channel)
+    heard: list[tuple[int, str]] = []
+    announce = loop.app.core.announce
+    loop.app.core.announce = lambda text, severity=mavlink.MAV_SEVERITY_INFO: (
+        heard.append((severity, text)),
+        announce(text, severity),
+    )
+    try:
+        loop.run_until(3.0)
+        assert loop.app._health().escs
+        for _ in range(50):
+            tx.send(BUS_OFF)
+        loop.run_until(3.5)
+        assert heard.count((mavlink.MAV_SEVERITY_CRITICAL, "CAN bus off: thrusters unreachable")) == 1
+        assert not loop.app._health().escs
+        tx.send(RESTARTED)
+        loop.run_until(4.0)
+        assert (mavlink.MAV_SEVERITY_INFO, "CAN bus back to error active") in heard
+        assert loop.app._health().escs
+    finally:
+        tx.shutdown()
+        loop.close()
