@@ -24,7 +24,7 @@ class NavigationParams:
     dvl_sigma_floor_mps: float = 0.003
     max_dvl_age_s: float = 1.0  # no valid DVL for this long: navigation degraded
     max_clock_step_s: float = 1.0  # a sensor stamp further on than this from the last is a jump
-    clock_resync_s: float = 1.0  # a steady run of rejected AHRS stamps this long is its new clock
+    clock_resync_s: float = 1.0  # a steady run of rejected stamps this long is the sensor's new clock
 
     def validate(self) -> None:
         if self.accel_noise_mps2 <= 0 or self.dvl_sigma_floor_mps <= 0:
@@ -73,9 +73,11 @@ class Navigator:
     last_dvl_s: float = -math.inf
     rejected: dict[str, int] = field(default_factory=dict)
     ahrs_clock: SensorClock = field(init=False)
+    dvl_clock: SensorClock = field(init=False)
 
     def __post_init__(self) -> None:
         self.ahrs_clock = SensorClock(self.params.max_clock_step_s, self.params.clock_resync_s)
+        self.dvl_clock = SensorClock(self.params.max_clock_step_s, self.params.clock_resync_s)
         self.reset(0.0, 0.0)
 
     def reset(self, north_m: float, east_m: float) -> None:
@@ -119,6 +121,12 @@ class Navigator:
         return True
 
     def on_dvl(self, report: DvlVelocity) -> bool:
+        # Judged against the DVL's own stamps (invalid reports keep its clock too), not the AHRS's:
+        # a backlog of AHRS frames leaves the filter behind reports that are on time.
+        verdict = self.dvl_clock.judge(report.stamp_s)
+        if verdict in ("backwards", "ahead"):
+            self._reject(f"dvl_{verdict}")  # taken, a stamp far ahead would keep the DVL "fresh"
+            return False
         if not report.valid:
             self._reject("dvl_invalid")
             return False
@@ -128,9 +136,6 @@ class Navigator:
         # The DVL's stamps are on the navigation's time line (the AHRS's as it started).
         if self.stamp_s is not None and report.stamp_s < self.stamp_s - 0.5:
             self._reject("dvl_stale")
-            return False
-        if self.stamp_s is not None and report.stamp_s > self.stamp_s + self.params.max_clock_step_s:
-            self._reject("dvl_ahead")  # taken, it would keep the DVL "fresh" until that time came
             return False
         # Reports a few ms later than the last AHRS sample are applied at the filter's time: the
         # velocity changes by far less than its noise within one AHRS period.

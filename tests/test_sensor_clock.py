@@ -65,15 +65,31 @@ def test_navigation_through_an_ahrs_reboot_keeps_its_position_and_its_time():
             nav.on_dvl(_dvl(t))
     before = nav.solution()
     assert before is not None and before.healthy and before.north_m == pytest.approx(10.0, abs=0.3)
-    taken = [nav.on_ahrs(_ahrs(0.02 * k)) for k in range(1, 80)]  # the AHRS rebooted at t = 10 s
+    taken = []
+    for k in range(1, 80):  # the AHRS rebooted at t = 10 s; the DVL goes on on its own clock
+        taken.append(nav.on_ahrs(_ahrs(0.02 * k)))
+        if k % 10 == 0:
+            nav.on_dvl(_dvl(t + 0.02 * k))
     n = taken.index(True)  # rejected for a second of the new clock (50 samples, 51 by rounding)
     assert n in (50, 51) and all(taken[n:])
     assert nav.rejected["ahrs_backwards"] == n and nav.rejected["ahrs_resynced"] == 1
     # Its time went on (the DVL's stamps, on the old time line, are taken again), and so did it.
     assert nav.stamp_s == pytest.approx(t + 0.02 * 78, abs=0.03)
-    assert nav.on_dvl(_dvl(t + 0.02 * 79))
+    assert nav.on_dvl(_dvl(t + 0.02 * 80))
+    assert not any(k.startswith("dvl_") for k in nav.rejected)
     after = nav.solution()
     assert after is not None and after.north_m > before.north_m
+
+
+def test_dvl_reports_ahead_of_a_lagging_filter_are_taken():
+    """A backlog of AHRS frames (a starved process) leaves the filter behind DVL reports that are on
+    time: they are judged on the DVL's own clock, not rejected as ahead of the filter."""
+    nav = Navigator()
+    for k in range(50):
+        nav.on_ahrs(_ahrs(0.02 * k))
+    for j in range(1, 30):  # 2.9 s of DVL reports read before the AHRS backlog is worked through
+        assert nav.on_dvl(_dvl(0.98 + 0.1 * j))
+    assert nav.solution().healthy
 
 
 def test_a_dvl_report_stamped_in_the_future_cannot_hide_a_dvl_loss():
