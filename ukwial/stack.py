@@ -181,11 +181,14 @@ class Stack:
         assert station is not None, "start() the stack first"
         end = self.sim_time() + sim_s
         seen_t, seen_at = self.sim_time(), time.monotonic()
+        scan_from = station._cursor
         while True:
             try:
-                return station.wait_for(kind, 1.0, predicate)
+                return station.wait_for(kind, 1.0, predicate, since=scan_from)
             except TimeoutError:
-                pass
+                # Scanned up to here: rescanning from the cursor every second took a third of user-mode
+                # Linux's one CPU by the end of a mission, starving the processes under test.
+                scan_from = len(station.seen)
             t, now = self.sim_time(), time.monotonic()
             if t >= end:
                 kinds = sorted({m.get_type() for m in station.seen})
