@@ -356,7 +356,7 @@ class AutopilotApp(MavlinkIn):
                 except Exception as err:  # outside the control cycle (telemetry, DVL, bus): as in it
                     self._control_fault(err)
                     time.sleep(0.02)  # a fault that repeats every spin must not spin the CPU
-                service.kick(time.monotonic())
+                service.kick()
         finally:
             service.stopping()
             service.close()

@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import math
 import socket
+import time
 from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -75,9 +76,13 @@ class ServiceNotifier:
     def ready(self) -> None:
         self.notify("READY=1")
 
-    def kick(self, now_s: float) -> None:
-        """WATCHDOG=1 if half the watchdog period has passed since the last one (``now_s`` monotonic)."""
-        if self.watchdog_interval_s is not None and now_s - self._last_kick_s >= self.watchdog_interval_s:
+    def kick(self, now_s: float | None = None) -> None:
+        """WATCHDOG=1 if half the watchdog period has passed since the last one (``now_s`` monotonic,
+        read here when not given: only with a watchdog, since a clock read is a syscall per loop pass)."""
+        if self.watchdog_interval_s is None:
+            return
+        now_s = time.monotonic() if now_s is None else now_s
+        if now_s - self._last_kick_s >= self.watchdog_interval_s:
             self._last_kick_s = now_s
             self.notify("WATCHDOG=1")
 

@@ -141,7 +141,7 @@ class CompanionApp:
                     self.faults += 1
                     log.exception("companion pass failed (%d so far)", self.faults)
                     time.sleep(0.02)  # a fault that repeats every pass must not spin the CPU
-                service.kick(time.monotonic())
+                service.kick()
         finally:
             service.stopping()
             service.close()
