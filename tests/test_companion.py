@@ -161,12 +161,30 @@ def test_disarm_or_pilot_input_during_a_takeover_hands_the_vehicle_back():
 def test_guided_refused_three_times_stands_down_without_a_setpoint():
     t, v = Takeover(mode_retry_s=1.0), view()
     asked = [m for k in range(40) for m in t.step(0.1 * k, v, TURN, SP, 1, True)]
-    assert len(asked) == 3 and all(m.get_type() == "COMMAND_LONG" for m in asked)
+    assert [m.param2 for m in asked[:3]] == [Mode.GUIDED] * 3
+    # Unanswered, then AUTO at the item it flew, behind them: a late acceptance must not leave the FC
+    # holding in GUIDED with nobody sending setpoints.
+    assert [m.get_type() for m in asked[3:]] == ["MISSION_SET_CURRENT", "COMMAND_LONG"]
+    assert asked[3].seq == 1 and asked[4].param2 == Mode.AUTO
     assert t.stage == Stage.STOOD_DOWN
     t2, v2 = Takeover(), view()
     t2.step(0.0, v2, TURN, SP, 1, True)
     t2.on_ack(ack(mavlink.MAV_RESULT_DENIED), v2)
     assert t2.stage == Stage.TAKING and v2.mode == Mode.AUTO  # a refusal changes nothing yet
+
+
+def test_mode_requests_are_retried_on_the_fcs_clock_not_the_companions():
+    """A slowed FC (a busy one, or lockstep SITL at a third of real time) is given its own second."""
+    t, v = Takeover(mode_retry_s=1.0), view()
+    v.attitude_stamp_s = 100.0
+    assert t.step(0.0, v, TURN, SP, 1, True)[0].param2 == Mode.GUIDED
+    # Ten companion seconds, only 0.9 s of the FC's: no second request, and no standing down.
+    for k in range(1, 101):
+        v.attitude_stamp_s = 100.0 + 0.009 * k
+        assert t.step(0.1 * k, v, TURN, SP, 1, True) == []
+    assert t.stage == Stage.TAKING
+    v.attitude_stamp_s = 101.0
+    assert t.step(10.1, v, TURN, SP, 1, True)[0].param2 == Mode.GUIDED
 
 
 def test_the_companion_heartbeat_is_an_onboard_controllers():

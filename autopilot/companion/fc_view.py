@@ -91,6 +91,15 @@ class FcView:
             return False
         return True
 
+    def fc_time(self, now_s: float) -> float:
+        """The FC's clock as last heard (``time_boot_ms``), or ``now_s`` before it has told us one."""
+        stamps = [
+            s
+            for s in (self.attitude_stamp_s, self.position.stamp_s if self.position else None)
+            if s is not None
+        ]
+        return max(stamps) if stamps else now_s
+
     def own_ship(self, now_s: float, max_age_s: float = 1.0) -> OwnShip | None:
         """The FC's navigation solution carried on to ``now_s`` (companion clock) on the FC's clock,
         or None without a recent heading. ``healthy`` (a position to steer by): a LOCAL_POSITION_NED

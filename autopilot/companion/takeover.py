@@ -42,7 +42,7 @@ class Takeover:
     events: list[tuple[int, str]] = field(default_factory=list)
     setpoints_sent: int = 0
     stand_down: bool = False  # set with STOOD_DOWN: the owner turns its AVD_ENABLE off
-    _asked_s: float = 0.0
+    _asked_s: float = 0.0  # FC time (its clock, when it has told us one)
     _requests: int = 0
     _sent_s: float = -1e9
     _resume_seq: int = 1
@@ -53,7 +53,7 @@ class Takeover:
         self.events.append((severity, text[:50]))
 
     def _mode(self, view: FcView, mode: Mode, now_s: float) -> Any:
-        self._asked_s, self._requests, self._asked_mode = now_s, self._requests + 1, mode
+        self._asked_s, self._requests, self._asked_mode = view.fc_time(now_s), self._requests + 1, mode
         return mavlink.MAVLink_command_long_message(
             view.system_id,
             view.component_id,
@@ -69,13 +69,25 @@ class Takeover:
         )
 
     def _ask_again(self, view: FcView, mode: Mode, now_s: float) -> list[Any]:
-        """The mode asked for, again after ``mode_retry_s``; standing down after the last try."""
-        if now_s - self._asked_s < self.mode_retry_s:
+        """The mode asked for, again after ``mode_retry_s`` of the FC's time (a busy FC, or a slowed
+        lockstep simulation, answers on its own clock); standing down after the last try."""
+        if view.fc_time(now_s) - self._asked_s < self.mode_retry_s:
             return []
         if self._requests >= self.max_mode_requests:
+            out = self._release(view, now_s) if mode == Mode.GUIDED else []
             self._give_up(f"{mode.name} not confirmed")
-            return []
+            return out
         return [self._mode(view, mode, now_s)]
+
+    def _release(self, view: FcView, now_s: float) -> list[Any]:
+        """AUTO at the item it flew, asked for after the unanswered GUIDED requests: delivered in order
+        behind them, it undoes a late acceptance that would leave the FC holding in GUIDED with no
+        setpoints, and changes nothing for an FC still in AUTO."""
+        fc = (view.system_id, view.component_id)
+        return [
+            mavlink.MAVLink_mission_set_current_message(*fc, self._resume_seq),
+            self._mode(view, Mode.AUTO, now_s),
+        ]
 
     def on_ack(self, msg: Any, view: FcView) -> None:
         """A COMMAND_ACK of the FC for one of our mode requests. Accepted, the FC is in that mode now:
