@@ -153,16 +153,23 @@ def dead_reckoning_report(d: DvlDeadReckoning) -> bytes:
 
 @dataclass
 class DvlClient:
-    """Non-blocking TCP client: ``poll()`` returns the reports that have arrived, reconnecting as needed."""
+    """Non-blocking TCP client: ``poll()`` returns the reports that have arrived, reconnecting as needed.
+
+    A poll reads at most ``max_poll_bytes`` (the rest waits in the socket, and TCP slows the sender), and
+    a line over ``max_line`` is dropped and counted as it streams past, never assembled: a flood costs
+    the control thread the same small slice each poll, whatever its size."""
 
     host: str
     port: int = DEFAULT_PORT
     reconnect_s: float = 1.0
     max_line: int = 65536
+    max_poll_bytes: int = 262144
     rejected: Counter[str] = field(default_factory=Counter)
     received: int = 0
+    last_poll_bytes: int = 0  # what the last poll read
     _sock: socket.socket | None = None
-    _buffer: bytes = b""
+    _buffer: bytearray = field(default_factory=bytearray)
+    _discarding: bool = False  # inside a line already counted too long: skipped up to its newline
     _next_try_s: float = 0.0
     _connecting: bool = False
 
@@ -180,7 +187,9 @@ class DvlClient:
         if code not in (0, errno.EINPROGRESS):
             sock.close()
             return
-        self._sock, self._connecting, self._buffer = sock, code != 0, b""
+        self._sock, self._connecting = sock, code != 0
+        self._buffer.clear()
+        self._discarding = False
 
     def _drop(self) -> None:
         if self._sock is not None:
@@ -205,9 +214,11 @@ class DvlClient:
                 self._drop()
                 return []
         out: list[DvlVelocity | DvlDeadReckoning] = []
-        while True:
+        budget = self.max_poll_bytes
+        self.last_poll_bytes = 0
+        while budget > 0:
             try:
-                chunk = self._sock.recv(65536)
+                chunk = self._sock.recv(min(65536, budget))
             except BlockingIOError:
                 break
             except OSError:
@@ -217,23 +228,48 @@ class DvlClient:
                 log.warning("DVL closed the connection")
                 self._drop()
                 break
-            self._buffer += chunk
-        *lines, self._buffer = self._buffer.split(b"\n")
-        if len(self._buffer) > self.max_line:
-            self.rejected["line_too_long"] += 1
-            self._buffer = b""
-        for line in lines:
-            if not line.strip():
-                continue
-            try:
-                report = parse_report(line)
-            except DvlParseError as err:
-                self.rejected[err.reason] += 1
-                continue
-            if report is not None:
-                self.received += 1
-                out.append(report)
+            budget -= len(chunk)
+            self.last_poll_bytes += len(chunk)
+            for line in self._lines(chunk):
+                self._parse(line, out)
         return out
+
+    def _lines(self, chunk: bytes) -> list[bytes]:
+        """The complete lines ``chunk`` ends; linear in its length, whatever the buffer holds."""
+        lines: list[bytes] = []
+        start = 0
+        while (end := chunk.find(b"\n", start)) >= 0:
+            piece = chunk[start:end]
+            if self._discarding:
+                self._discarding = False
+            elif len(self._buffer) + len(piece) > self.max_line:
+                self.rejected["line_too_long"] += 1
+            else:
+                self._buffer += piece
+                lines.append(bytes(self._buffer))
+            self._buffer.clear()
+            start = end + 1
+        rest = chunk[start:]
+        if not self._discarding:
+            if len(self._buffer) + len(rest) > self.max_line:
+                self.rejected["line_too_long"] += 1
+                self._buffer.clear()
+                self._discarding = True
+            else:
+                self._buffer += rest
+        return lines
+
+    def _parse(self, line: bytes, out: list[DvlVelocity | DvlDeadReckoning]) -> None:
+        if not line.strip():
+            return
+        try:
+            report = parse_report(line)
+        except DvlParseError as err:
+            self.rejected[err.reason] += 1
+            return
+        if report is not None:
+            self.received += 1
+            out.append(report)
 
     def close(self) -> None:
         self._drop()

@@ -2,6 +2,7 @@
 
 import json
 import socket
+import threading
 import time
 
 import pytest
@@ -97,6 +98,48 @@ def test_client_reads_lines_over_tcp_and_counts_garbage():
         while client.connected and time.monotonic() < deadline:
             client.poll(time.monotonic())
         assert not client.connected  # the peer closed; the client will reconnect later
+    finally:
+        client.close()
+        server.close()
+
+
+def test_an_over_long_line_is_dropped_as_it_streams_past_and_the_next_line_is_read():
+    good = GOLDEN_VELOCITY.encode()
+    client = DvlClient("127.0.0.1", max_line=len(good) + 10)
+    # Split across chunks: counted once, never assembled, and the line after it is whole.
+    assert client._lines(b"x" * 60) == []
+    assert client._lines(b"x" * 600) == [] and client.rejected["line_too_long"] == 1
+    assert len(client._buffer) == 0 and client._discarding
+    assert client._lines(b"x" * 600 + b"\n" + good[:50]) == []
+    assert client._lines(good[50:] + b"\n") == [good]
+    # Whole inside one chunk, between two good lines: the same.
+    assert client._lines(good + b"\n" + b"y" * 5000 + b"\n" + good + b"\n") == [good, good]
+    assert client.rejected["line_too_long"] == 2 and not client._discarding
+
+
+def test_an_8_mb_line_over_tcp_is_read_a_bounded_slice_per_poll():
+    server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    server.bind(("127.0.0.1", 0))
+    server.listen(1)
+    client = DvlClient("127.0.0.1", server.getsockname()[1])
+    try:
+        client.poll(time.monotonic())
+        conn, _ = server.accept()
+        flood = b"z" * (8 << 20) + b"\n" + GOLDEN_VELOCITY.encode() + b"\n"
+        sender = threading.Thread(target=conn.sendall, args=(flood,))
+        sender.start()
+        reports, polls = [], 0
+        deadline = time.monotonic() + 30
+        while not reports and time.monotonic() < deadline:
+            reports += client.poll(time.monotonic())
+            polls += 1
+            assert client.last_poll_bytes <= client.max_poll_bytes
+            assert len(client._buffer) <= client.max_line
+        sender.join(5)
+        assert [type(r) for r in reports] == [DvlVelocity]
+        assert client.rejected["line_too_long"] == 1
+        assert polls >= len(flood) // client.max_poll_bytes
+        conn.close()
     finally:
         client.close()
         server.close()

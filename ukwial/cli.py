@@ -235,6 +235,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
         bench_schedule(Path(args.out))
         return 0
+    if args.what == "reads":
+        from ukwial.lab.bench_reads import run_reads_bench
+
+        run_reads_bench(Path(args.out))
+        return 0
     if args.what == "cycle":
         from ukwial.lab.bench_cycle import run_cycle_bench
 
@@ -357,7 +362,17 @@ def parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="benchmarks")
     b.add_argument(
         "what",
-        choices=["loop", "float16", "mavlink", "tracking", "covariance", "avoidance", "cycle", "schedule"],
+        choices=[
+            "loop",
+            "float16",
+            "mavlink",
+            "tracking",
+            "covariance",
+            "avoidance",
+            "cycle",
+            "schedule",
+            "reads",
+        ],
     )
     b.add_argument("--seeds", type=int, default=20, help="avoidance: tracker-in-the-loop runs per encounter")
     b.add_argument("--workers", type=int, default=2, help="avoidance: worker processes")
