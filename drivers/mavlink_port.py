@@ -222,6 +222,7 @@ class TcpServerEndpoint(Endpoint):
     host: str = "127.0.0.1"
     port: int = 5760
     max_clients: int = 8
+    max_client_bytes: int = 65536  # read from one client per poll: the rest waits, and TCP slows it
     clients: dict[int, socket.socket] = field(default_factory=dict)
     _listener: socket.socket = field(init=False)
 
@@ -262,9 +263,10 @@ class TcpServerEndpoint(Endpoint):
             self.clients[conn.fileno()] = conn
         out = []
         for fd, conn in list(self.clients.items()):
-            while True:
+            budget = self.max_client_bytes
+            while budget > 0:
                 try:
-                    data = conn.recv(65536)
+                    data = conn.recv(min(65536, budget))
                 except BlockingIOError:
                     break
                 except OSError:
@@ -273,6 +275,7 @@ class TcpServerEndpoint(Endpoint):
                 if not data:
                     self._drop_client(fd)
                     break
+                budget -= len(data)
                 out.append((fd, data))
         return out
 

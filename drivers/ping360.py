@@ -108,6 +108,10 @@ class Ping360Client:
     profile: SonarProfile = field(default_factory=SonarProfile)
     rejected: Counter[str] = field(default_factory=Counter)
     pings: int = 0
+    # Bounds on a poll's work: one answer is outstanding at a time, and the longest device_data
+    # (1200 samples) is 1.2 KB, so more, or larger, is a flood and is counted, never parsed.
+    max_datagram: int = 4096
+    max_datagrams_per_poll: int = 32
     _sock: socket.socket = field(init=False)
     _peer: tuple[str, int] = field(init=False)
     _parser: PingParser = field(default_factory=PingParser)
@@ -135,7 +139,7 @@ class Ping360Client:
         """Read answers; send the next request. Returns (pings, a sweep ended)."""
         pings: list[Ping] = []
         swept = False
-        while True:
+        for _ in range(self.max_datagrams_per_poll):
             try:
                 data, addr = self._sock.recvfrom(65535)
             except BlockingIOError:
@@ -145,6 +149,9 @@ class Ping360Client:
                 break
             if addr != self._peer:
                 self.rejected["foreign_sender"] += 1  # only the configured sonar may give echoes
+                continue
+            if len(data) > self.max_datagram:
+                self.rejected["oversize_datagram"] += 1
                 continue
             for b in data:
                 state = self._parser.parse_byte(b)

@@ -147,3 +147,32 @@ def test_the_peer_timeout_comes_from_the_config():
         assert ep.peer_timeout_s == 5.0 and ep.max_peers == 3
     finally:
         ep.close()
+
+
+def test_a_tcpin_client_flooding_is_read_a_bounded_slice_per_poll_and_its_messages_come_through():
+    import threading
+
+    port = free_port()
+    ep = open_endpoint(f"tcpin:127.0.0.1:{port}")
+    c = socket.create_connection(("127.0.0.1", port), timeout=2.0)
+    try:
+        time.sleep(0.02)
+        ep.poll()
+        hb = packed(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
+        flood = hb * (4_000_000 // len(hb))  # 4 MB of heartbeats
+        sender = threading.Thread(target=c.sendall, args=(flood,))
+        sender.start()
+        got, polls, biggest = 0, 0, 0
+        deadline = time.monotonic() + 30
+        while got < len(flood) // len(hb) and time.monotonic() < deadline:
+            before = ep.received
+            got += len(ep.poll())
+            polls += 1
+            biggest = max(biggest, (ep.received - before) * len(hb))
+        sender.join(5)
+        assert got == len(flood) // len(hb)  # nothing lost: TCP held the rest back
+        assert biggest <= ep.max_client_bytes + len(hb)  # a frame split across two polls
+        assert polls >= len(flood) // ep.max_client_bytes
+    finally:
+        c.close()
+        ep.close()

@@ -3,6 +3,7 @@ per reason before anything reaches the tracker, CFAR on synthetic lines."""
 
 import math
 import socket
+import time
 
 import numpy as np
 import pytest
@@ -113,6 +114,26 @@ def test_round_trip_and_bad_input_counted_per_reason(rig):
     sonar.sock.sendto(device_data(req.angle, bytes(1200), req), peer)
     assert poll_until(client, 1.6, n=20) == []
     assert client.rejected["bad_pose"] == 1  # ping times out of order never reach the tracker
+
+
+def test_a_flood_is_bounded_per_poll_and_an_oversize_datagram_never_parsed(rig):
+    sonar, client = rig
+    client.max_datagrams_per_poll = 4
+    client.poll(0.0, pose(1.0))
+    req, peer = sonar.request()
+    for _ in range(10):
+        sonar.sock.sendto(b"\x00" * 5000, peer)  # each over any Ping360 message
+    time.sleep(0.05)
+    assert client.poll(0.0, pose(1.0)) == ([], False)
+    assert client.rejected["oversize_datagram"] == 4  # the poll's budget, the rest left queued
+    assert client.rejected["bad_frame"] == 0  # dropped unread, not fed byte by byte to the parser
+    for _ in range(3):
+        client.poll(0.0, pose(1.0))
+    assert client.rejected["oversize_datagram"] == 10
+    # The sonar's answer after the flood still comes through.
+    sonar.sock.sendto(device_data(req.angle, bytes(1200), req), peer)
+    (ping,) = poll_until(client, 1.0)
+    assert ping.stamp_s == 1.0
 
 
 def test_wrong_angle_and_unrequested_answers(rig):
