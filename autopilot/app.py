@@ -50,6 +50,7 @@ log = logging.getLogger(__name__)
 # What the ground station is told as the CAN controller's error frames change its state.
 CAN_STATE_TEXT = {
     "bus_off": ("CAN bus off: thrusters unreachable", mavlink.MAV_SEVERITY_CRITICAL),
+    "down": ("CAN bus down: thrusters unreachable", mavlink.MAV_SEVERITY_CRITICAL),
     "passive": ("CAN error passive: bus in trouble", mavlink.MAV_SEVERITY_WARNING),
     "warning": ("CAN error warning", mavlink.MAV_SEVERITY_NOTICE),
     "active": ("CAN bus back to error active", mavlink.MAV_SEVERITY_INFO),
@@ -311,7 +312,7 @@ class AutopilotApp(MavlinkIn):
             len(self.esc_status) >= 4
             and all(now - s.stamp_s < ESC_STALE_S for s in self.esc_status.values())
             and not self.bus.problems
-            and self._can_state != "bus_off"
+            and self._can_state not in ("bus_off", "down")
         )
         return telemetry.Health(
             ahrs=not self._failsafe_active and own is not None,

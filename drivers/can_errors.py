@@ -27,7 +27,7 @@ CRTL_WARNING = 0x04 | 0x08  # RX or TX error counter past the warning level
 CRTL_PASSIVE = 0x10 | 0x20  # RX or TX error passive
 CRTL_ACTIVE = 0x40  # back to error active
 
-State = Literal["active", "warning", "passive", "bus_off"]
+State = Literal["active", "warning", "passive", "bus_off", "down"]  # down: the socket itself fails
 
 
 @dataclass
@@ -52,6 +52,17 @@ class ControllerState:
             new = "passive"
         elif can_id & CAN_ERR_CRTL and crtl & CRTL_WARNING and self.state == "active":
             new = "warning"
+        return self._become(new)
+
+    def on_receive_error(self) -> State | None:
+        """The socket's receive failed (the interface down, ENETDOWN): "down" if that is new."""
+        return self._become("down")
+
+    def on_receive(self) -> State | None:
+        """A receive that worked: a bus that was down is back, error active as after a restart."""
+        return self._become("active") if self.state == "down" else None
+
+    def _become(self, new: State) -> State | None:
         if new == self.state:
             return None
         self.state = new

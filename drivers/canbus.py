@@ -115,8 +115,13 @@ class BusDriver(AbstractDriver):  # type: ignore[misc]
                 msg = self.bus.recv(timeout=wait)
             except can.CanError as err:
                 self.dropped["rx_error"] += 1
-                log.debug("CAN receive failed: %s", err)
+                if self.controller.on_receive_error() is not None:
+                    log.warning("CAN receive failing: %s", err)
+                # The wait asked for, taken: a socket that fails at once must not spin its caller.
+                time.sleep(wait)
                 return None
+            if self.controller.on_receive() is not None:
+                log.warning("CAN receive working again")
             if msg is None:
                 return None
             wait = 0.0

@@ -72,3 +72,95 @@ def test_the_autopilot_says_bus_off_once_clears_the_thrusters_health_and_says_it
     finally:
         tx.shutdown()
         loop.close()
+
+
+class _InterfaceDown(can.BusABC):
+    """A bus whose socket fails as SocketCAN's does with its interface down (ENETDOWN), until told."""
+
+    def __init__(self) -> None:
+        super().__init__(channel="down")
+        self.down = True
+        self.calls = 0
+
+    def _recv_internal(self, timeout):
+        self.calls += 1
+        if self.down:
+            raise can.CanOperationError("Error receiving: [Errno 100] Network is down")
+        return None, False
+
+    def send(self, msg, timeout=None):
+        if self.down:
+            raise can.CanOperationError("Failed to transmit: [Errno 100] Network is down")
+
+
+def test_a_bus_that_is_down_is_said_once_and_the_poll_waits_instead_of_spinning():
+    import time
+
+    bus = _InterfaceDown()
+    port = DroneCANPort(bus, node_id=10)
+    try:
+        polls, t0 = 0, time.monotonic()
+        while time.monotonic() - t0 < 0.5:
+            port.poll(timeout_s=0.05)
+            polls += 1
+        # At most one poll per timeout: 10 in 0.5 s, where a failing socket returned at once before.
+        assert polls <= 11, polls
+        assert port.controller.state == "down" and port.dropped["rx_error"] >= polls
+        bus.down = False
+        port.poll(timeout_s=0.0)
+        assert port.controller.state == "active"
+    finally:
+        port.close()
+
+
+class _Unplugged(can.BusABC):
+    """The autopilot's own bus, its interface taken down and up as ``ip link set vcan0 down`` does."""
+
+    def __init__(self, inner: can.BusABC) -> None:
+        super().__init__(channel="unplugged")
+        self.inner, self.down = inner, False
+
+    def _recv_internal(self, timeout):
+        if self.down:
+            raise can.CanOperationError("Error receiving: [Errno 100] Network is down")
+        return self.inner._recv_internal(timeout)
+
+    def send(self, msg, timeout=None):
+        if self.down:
+            raise can.CanOperationError("Failed to transmit: [Errno 100] Network is down")
+        self.inner.send(msg, timeout)
+
+    def shutdown(self):
+        super().shutdown()  # the inner bus is the port's, closed with it
+
+
+def test_the_autopilot_says_the_bus_is_down_once_clears_the_thrusters_health_and_flies_on_after(tmp_path):
+    scenario = Scenario(
+        name="down", track=TrackSpec(points=[[30.0, 0.0]]), sim=SimSpec(duration_s=120, seed=2)
+    )
+    loop = InProcessLoop(scenario, AutopilotConfig(), state_dir=tmp_path)
+    driver = loop.app.can_port._driver
+    unplugged = _Unplugged(driver.bus)
+    driver.bus = unplugged
+    heard: list[tuple[int, str]] = []
+    announce = loop.app.core.announce
+    loop.app.core.announce = lambda text, severity=mavlink.MAV_SEVERITY_INFO: (
+        heard.append((severity, text)),
+        announce(text, severity),
+    )
+    try:
+        loop.start_auto()
+        loop.run_until(5.0)
+        assert loop.app._health().escs
+        unplugged.down = True
+        cycles = loop.app.cycles
+        loop.run_until(5.5)
+        assert heard.count((mavlink.MAV_SEVERITY_CRITICAL, "CAN bus down: thrusters unreachable")) == 1
+        assert not loop.app._health().escs and loop.app.cycles == cycles  # no AHRS, no cycle
+        unplugged.down = False
+        loop.run_until(8.0)
+        assert (mavlink.MAV_SEVERITY_INFO, "CAN bus back to error active") in heard
+        assert loop.app.cycles > cycles and loop.app._health().escs
+    finally:
+        loop.close()
+        unplugged.shutdown()
