@@ -59,7 +59,8 @@ class ControllerState:
         return self._become("down")
 
     def on_receive(self) -> State | None:
-        """A receive that worked: a bus that was down is back, error active as after a restart."""
+        """A frame received: a bus that was down is back, error active as after a restart. (SocketCAN
+        reports ENETDOWN once, then a receive just waits, so only a frame proves the bus is up.)"""
         return self._become("active") if self.state == "down" else None
 
     def _become(self, new: State) -> State | None:

@@ -120,10 +120,10 @@ class BusDriver(AbstractDriver):  # type: ignore[misc]
                 # The wait asked for, taken: a socket that fails at once must not spin its caller.
                 time.sleep(wait)
                 return None
-            if self.controller.on_receive() is not None:
-                log.warning("CAN receive working again")
             if msg is None:
                 return None
+            if self.controller.on_receive() is not None:
+                log.warning("CAN frames arriving again")
             wait = 0.0
             self.budget -= 1
             if msg.is_error_frame:

@@ -86,7 +86,11 @@ class _InterfaceDown(can.BusABC):
         self.calls += 1
         if self.down:
             raise can.CanOperationError("Error receiving: [Errno 100] Network is down")
-        return None, False
+        # Up again: another node's frame (a one-frame transfer from node 20).
+        frame = can.Message(
+            arbitration_id=(16 << 24) | (341 << 8) | 20, data=bytes([0xC0]), is_extended_id=True
+        )
+        return frame, False
 
     def send(self, msg, timeout=None):
         if self.down:
