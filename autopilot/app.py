@@ -120,7 +120,10 @@ class AutopilotApp(MavlinkIn):
         self.navigator = Navigator(self.config.navigation)
         self.sonar_front = SonarFront(Tracker(self.config.tracker), self.sonar, self.contact_log)
         origin = Origin(self.config.origin.lat_deg, self.config.origin.lon_deg)
-        self.missions = MissionServer(origin, self.config.vehicle.system_id, self.config.vehicle.component_id)
+        ids = self.config.vehicle
+        self.missions = MissionServer(
+            origin, ids.system_id, ids.component_id, self.config.mission.max_distance_m
+        )
         stored_items = missions.load(self._mission_path) if self.state_dir is not None else []
         if self.config.mission.track and (self.track_forced or not stored_items):
             self.missions.items = missions.track_items(list(self.config.mission.track), origin)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -250,6 +251,16 @@ class SonarSection:
 @dataclass(frozen=True)
 class MissionSection:
     track: list[tuple[float, float]] = field(default_factory=list)  # turn points (north, east) m
+    # The fence on what a mission may ask: no waypoint farther from home (a slip of the ground station
+    # puts one at (0, 0), thousands of km off, and the vehicle would set out for it).
+    max_distance_m: float = 10_000.0
+
+    def validate(self) -> None:
+        if not (math.isfinite(self.max_distance_m) and self.max_distance_m > 0):
+            raise ValueError("mission.max_distance_m must be a positive distance")
+        for north, east in self.track:
+            if not math.hypot(north, east) <= self.max_distance_m:
+                raise ValueError(f"mission.track point ({north}, {east}) is beyond max_distance_m")
 
 
 @dataclass(frozen=True)

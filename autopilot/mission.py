@@ -120,7 +120,7 @@ class MissionError(ValueError):
         self.result = result
 
 
-def validate(item: MissionItem) -> None:
+def validate(item: MissionItem, origin: Origin | None = None, max_distance_m: float = math.inf) -> None:
     # NaN in param1-4 means "use the default / keep the current value" (the mission protocol's rule;
     # MAVSDK sends it for an unset yaw). Infinities, and a non-finite position, are errors.
     if any(math.isinf(v) for v in (item.param1, item.param2, item.param3, item.param4)):
@@ -133,6 +133,13 @@ def validate(item: MissionItem) -> None:
         raise MissionError(mavlink.MAV_MISSION_UNSUPPORTED, f"item {item.seq}: command {item.command}")
     if item.frame in GLOBAL_FRAMES and (abs(item.x) > 90e7 or abs(item.y) > 180e7):
         raise MissionError(mavlink.MAV_MISSION_INVALID_PARAM5_X, f"item {item.seq}: latitude/longitude")
+    if origin is not None and item.command == mavlink.MAV_CMD_NAV_WAYPOINT:
+        distance = math.hypot(*item.position_ned(origin))
+        if not distance <= max_distance_m:
+            raise MissionError(
+                mavlink.MAV_MISSION_INVALID_PARAM5_X,
+                f"item {item.seq}: {distance / 1000:.1f} km from home, fence {max_distance_m / 1000:.1f} km",
+            )
 
 
 def home_item(origin: Origin) -> MissionItem:
@@ -270,6 +277,7 @@ class MissionServer:
     origin: Origin
     system_id: int = 1
     component_id: int = 1
+    max_distance_m: float = math.inf  # the fence: no waypoint farther from the origin (home)
     items: list[MissionItem] = field(default_factory=list)
     current_seq: int = 1
     upload: Transfer | None = None
@@ -322,7 +330,7 @@ class MissionServer:
             item = MissionItem.from_message(m)
             if item.seq > 0:
                 try:
-                    validate(item)
+                    validate(item, self.origin, self.max_distance_m)
                 except MissionError as err:
                     log.warning("mission upload rejected: %s", err)
                     self.upload = None

@@ -114,6 +114,39 @@ def test_bad_items_are_refused_and_keep_the_old_mission(change, result):
     assert server.items == old
 
 
+@pytest.mark.parametrize(("lat", "lon"), [(0.0, 0.0), (-90.0, 180.0), (54.52, 18.80)])
+def test_a_waypoint_beyond_the_fence_is_refused_and_keeps_the_old_mission(lat, lon):
+    """(0, 0), a ground station's unset position, is 6 000 km off; 0.2 deg of longitude is 12.9 km."""
+    server = MissionServer(ORIGIN, max_distance_m=10_000.0)
+    upload(server, [(10.0, 0.0)])
+    old = list(server.items)
+    msgs = items_for([(10.0, 0.0)])
+    server.handle(wire(mavlink.MAVLink_mission_count_message(1, 1, 2, 0)), GCS, 0.0)
+    server.handle(wire(msgs[0]), GCS, 0.0)
+    far = MissionItem(
+        **{**MissionItem.from_message(msgs[1]).__dict__, "x": round(lat * 1e7), "y": round(lon * 1e7)}
+    )
+    ((ack, _),) = server.handle(wire(far.to_message(1, 1)), GCS, 0.0)
+    assert ack.type == mavlink.MAV_MISSION_INVALID_PARAM5_X
+    assert server.items == old
+    # 9.9 km east is inside it.
+    assert upload(server, [(0.0, 9_900.0)])[-1].type == mavlink.MAV_MISSION_ACCEPTED
+
+
+def test_the_fence_is_checked_in_the_config_too(tmp_path):
+    from autopilot.config import AutopilotConfig
+    from drivers.errors import ConfigError
+
+    bad = tmp_path / "bad.toml"
+    for text in ("[mission]\nmax_distance_m = -1.0\n", "[mission]\ntrack = [[20000.0, 0.0]]\n"):
+        bad.write_text(text)
+        with pytest.raises(ConfigError, match="max_distance_m"):
+            AutopilotConfig.load(bad)
+    good = tmp_path / "good.toml"
+    good.write_text("[mission]\nmax_distance_m = 30000.0\ntrack = [[20000.0, 0.0]]\n")
+    assert AutopilotConfig.load(good).mission.max_distance_m == 30_000.0
+
+
 def test_clear_and_set_current():
     server = MissionServer(ORIGIN)
     upload(server, [(10.0, 0.0), (20.0, 0.0)])
