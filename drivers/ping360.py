@@ -112,6 +112,10 @@ class Ping360Client:
     # (1200 samples) is 1.2 KB, so more, or larger, is a flood and is counted, never parsed.
     max_datagram: int = 4096
     max_datagrams_per_poll: int = 32
+    # An unanswered request is sent again this many times before its beam is given up: one lost
+    # datagram, or a sonar (or simulator) late by a moment, must not leave a hole in the sweep.
+    request_retries: int = 2
+    _retries: int = 0
     _sock: socket.socket = field(init=False)
     _peer: tuple[str, int] = field(init=False)
     _parser: PingParser = field(default_factory=PingParser)
@@ -159,6 +163,7 @@ class Ping360Client:
                     ping = self._answer(self._parser.rx_msg)
                     if ping is not None:
                         pings.append(ping)
+                        self._retries = 0
                         swept |= self._advance()
             errors = self._parser.errors
             if errors:
@@ -167,7 +172,12 @@ class Ping360Client:
         if self._outstanding is not None and wall_s - self._outstanding[1] > self.profile.request_timeout_s:
             self.rejected["timeout"] += 1
             self._outstanding = None
-            swept |= self._advance()
+            if self._retries < self.request_retries:
+                self._retries += 1  # the same beam asked again, with the pose of now
+            else:
+                self._retries = 0
+                self.rejected["beam_lost"] += 1
+                swept |= self._advance()
         if self._outstanding is None and pose is not None:
             angle = self._angles[self._index] + self._centre
             try:

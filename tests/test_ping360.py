@@ -136,6 +136,27 @@ def test_a_flood_is_bounded_per_poll_and_an_oversize_datagram_never_parsed(rig):
     assert ping.stamp_s == 1.0
 
 
+def test_an_unanswered_beam_is_asked_again_before_it_is_given_up(rig):
+    sonar, client = rig
+    client.poll(0.0, pose(1.0))
+    first, peer = sonar.request()
+    angles = [first.angle]
+    for k in range(1, 4):  # each poll after the 1 s timeout, nothing answered
+        client.poll(1.5 * k, pose(1.0 + k))
+        req, peer = sonar.request()
+        angles.append(req.angle)
+    # Asked three times (twice again), then the next beam.
+    assert angles[:3] == [first.angle] * 3 and angles[3] != first.angle
+    assert client.rejected["timeout"] == 3 and client.rejected["beam_lost"] == 1
+    # A beam answered on its second asking: no loss, and the retries start afresh for the next.
+    client.poll(6.0, pose(5.0))
+    again, peer = sonar.request()
+    assert again.angle == req.angle
+    sonar.sock.sendto(device_data(again.angle, bytes(1200), again), peer)
+    (ping,) = poll_until(client, 6.0)
+    assert ping.stamp_s == 5.0 and client.rejected["beam_lost"] == 1 and client._retries == 0
+
+
 def test_wrong_angle_and_unrequested_answers(rig):
     sonar, client = rig
     client.poll(0.0, pose(1.0))
