@@ -193,25 +193,8 @@ def save(path: Path, items: list[MissionItem]) -> None:
     lines = ["QGC WPL 110"]
     for it in items:
         x, y = (it.x / 1e4, it.y / 1e4) if it.frame in LOCAL_FRAMES else (it.x / 1e7, it.y / 1e7)
-        lines.append(
-            "\t".join(
-                str(v)
-                for v in (
-                    it.seq,
-                    it.current,
-                    it.frame,
-                    it.command,
-                    it.param1,
-                    it.param2,
-                    it.param3,
-                    it.param4,
-                    f"{x:.7f}",
-                    f"{y:.7f}",
-                    it.z,
-                    it.autocontinue,
-                )
-            )
-        )
+        head = (it.seq, it.current, it.frame, it.command, it.param1, it.param2, it.param3, it.param4)
+        lines.append("\t".join(str(v) for v in (*head, f"{x:.7f}", f"{y:.7f}", it.z, it.autocontinue)))
     durable_write(path, "\n".join(lines) + "\n")
 
 
