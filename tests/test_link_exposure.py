@@ -149,7 +149,7 @@ def test_the_peer_timeout_comes_from_the_config():
         ep.close()
 
 
-def test_a_tcpin_client_flooding_is_read_a_bounded_slice_per_poll_and_its_messages_come_through():
+def test_a_tcpin_client_flooding_is_read_a_bounded_slice_per_poll_and_loses_nothing():
     import threading
 
     port = free_port()
@@ -159,8 +159,8 @@ def test_a_tcpin_client_flooding_is_read_a_bounded_slice_per_poll_and_its_messag
         time.sleep(0.02)
         ep.poll()
         hb = packed(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
-        flood = hb * (4_000_000 // len(hb))  # 4 MB of heartbeats
-        sender = threading.Thread(target=c.sendall, args=(flood,))
+        flood = hb * (1_000_000 // len(hb))  # 1 MB of heartbeats, 15 times the budget
+        sender = threading.Thread(target=c.sendall, args=(flood,), daemon=True)
         sender.start()
         got, polls, biggest = 0, 0, 0
         deadline = time.monotonic() + 30
