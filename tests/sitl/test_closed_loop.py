@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import math
+import os
+import subprocess
 import time
+from pathlib import Path
 
 import can
 import dronecan
@@ -170,3 +173,41 @@ def test_guided_heading_step_then_yaw_rate_then_timeout_hold(stack_factory):
     # run whose unit suite took 5 min 51 s against 3 min 13 s quiet; the 5 deg/s it was turning at
     # would take it 10 deg in this window.
     assert worst_u < 0.1 and spread < 1.0, (worst_u, spread, worst_r)
+
+
+def _cpu_s(pid: int) -> float:
+    """User plus system CPU seconds of a process, from /proc."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def test_vcan0_down_and_up_mid_mission_is_said_waited_out_and_flown_on(stack_factory):
+    """``ip link set vcan0 down`` under both processes, 3 s, then up (issue 28's CAN-down case)."""
+    stack = stack_factory(lockstep=False)
+    gcs = stack.start()
+    stack.wait_sim_time(3.0, 60)
+    arm_and_mode(gcs, Mode.AUTO)
+    time.sleep(2.0)
+    pid = stack.autopilot.pid
+    gcs.drain()
+    cpu0 = _cpu_s(pid)
+    subprocess.run(["ip", "link", "set", "vcan0", "down"], check=True)
+    down_at = time.monotonic()
+    gcs.wait_for("STATUSTEXT", 5, lambda m: "CAN bus down" in m.text)
+    said_s = time.monotonic() - down_at
+    time.sleep(max(0.0, 3.0 - (time.monotonic() - down_at)))
+    cpu = (_cpu_s(pid) - cpu0) / (time.monotonic() - down_at)
+    subprocess.run(["ip", "link", "set", "vcan0", "up"], check=True)
+    up_sim_s = stack.sim_time()
+    gcs.wait_for("STATUSTEXT", 10, lambda m: "CAN bus back" in m.text)
+    stack.wait_sim_time(up_sim_s + 5.0, 60)
+    texts = [m.text for m in gcs.seen if m.get_type() == "STATUSTEXT"]
+    print(f"said {said_s:.2f} s after the link went down; autopilot CPU {100 * cpu:.0f} % while down;", texts)
+    assert said_s <= 1.0
+    assert cpu < 0.5  # waiting out its timeouts, not spinning (a spin is a whole core)
+    assert stack.autopilot.poll() is None and stack.sitl.poll() is None
+    thrust = [max(abs(f) for f in s["thrust_n"]) for s in stack.truth() if s["t_s"] >= up_sim_s + 3.0]
+    assert thrust and max(thrust) > 20.0  # the mission flies on
+    gcs.drain()
+    beats = [m for m in gcs.seen if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1]
+    assert beats and beats[-1].custom_mode == Mode.AUTO
