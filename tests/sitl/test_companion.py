@@ -31,7 +31,9 @@ def _scenario(tmp_path: Path) -> Path:
     text = text.replace("[vehicle]\nnorth_m = 0.0", f"[vehicle]\nnorth_m = {START_NORTH_M}")
     text = text.replace("east_m = 141.42\ncourse_deg", "east_m = 101.42\ncourse_deg")
     path = tmp_path / "p1-mission.toml"
-    path.write_text(text.replace("duration_s = 480.0", "duration_s = 380.0"))
+    # P1's 480 s kept: the mission ends by 300-360 s of simulated time, later the more the machine
+    # starves the processes (each wall-clock hold costs simulated time), and the test ends with it.
+    path.write_text(text)
     scenario = tomllib.loads(path.read_text())
     assert scenario["track"]["points"] == TRACK and scenario["vehicle"]["north_m"] == START_NORTH_M
     assert scenario["contacts"][0]["east_m"] == 101.42
