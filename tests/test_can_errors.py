@@ -18,6 +18,17 @@ PASSIVE = can.Message(arbitration_id=0x004, data=bytes([0, 0x20, 0, 0, 0, 0, 0, 
 NO_ACK = can.Message(arbitration_id=0x020 | 0x080, data=bytes(8), is_error_frame=True)
 
 
+def _heard(loop: InProcessLoop) -> list[tuple[int, str]]:
+    """What the autopilot announces (its STATUSTEXTs), recorded as it goes out."""
+    heard: list[tuple[int, str]] = []
+    announce = loop.app.core.announce
+    loop.app.core.announce = lambda text, severity=mavlink.MAV_SEVERITY_INFO: (
+        heard.append((severity, text)),
+        announce(text, severity),
+    )
+    return heard
+
+
 def test_states_from_the_error_classes_and_the_controller_byte():
     c = ControllerState()
     assert c.on_error_frame(NO_ACK.arbitration_id, NO_ACK.data) is None  # counted, no change
@@ -51,12 +62,7 @@ def test_the_autopilot_says_bus_off_once_clears_the_thrusters_health_and_says_it
     )
     loop = InProcessLoop(scenario, AutopilotConfig(), state_dir=tmp_path)
     tx = can.Bus(interface="virtual", channel=loop.channel)
-    heard: list[tuple[int, str]] = []
-    announce = loop.app.core.announce
-    loop.app.core.announce = lambda text, severity=mavlink.MAV_SEVERITY_INFO: (
-        heard.append((severity, text)),
-        announce(text, severity),
-    )
+    heard = _heard(loop)
     try:
         loop.run_until(3.0)
         assert loop.app._health().escs
@@ -146,12 +152,7 @@ def test_the_autopilot_says_the_bus_is_down_once_clears_the_thrusters_health_and
     driver = loop.app.can_port._driver
     unplugged = _Unplugged(driver.bus)
     driver.bus = unplugged
-    heard: list[tuple[int, str]] = []
-    announce = loop.app.core.announce
-    loop.app.core.announce = lambda text, severity=mavlink.MAV_SEVERITY_INFO: (
-        heard.append((severity, text)),
-        announce(text, severity),
-    )
+    heard = _heard(loop)
     try:
         loop.start_auto()
         loop.run_until(5.0)

@@ -76,14 +76,20 @@ def test_other_report_types_are_ignored():
     assert parse_report(json.dumps({"type": "response", "success": True})) is None
 
 
-def test_client_reads_lines_over_tcp_and_counts_garbage():
+def _connected() -> tuple[socket.socket, DvlClient, socket.socket]:
+    """A DVL server on loopback, a client connected to it, and the server's end of the link."""
     server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     server.bind(("127.0.0.1", 0))
     server.listen(1)
     client = DvlClient("127.0.0.1", server.getsockname()[1])
+    client.poll(time.monotonic())
+    conn, _ = server.accept()
+    return server, client, conn
+
+
+def test_client_reads_lines_over_tcp_and_counts_garbage():
+    server, client, conn = _connected()
     try:
-        client.poll(time.monotonic())
-        conn, _ = server.accept()
         conn.sendall(GOLDEN_VELOCITY.encode() + b"\n{garbage\n" + GOLDEN_DEAD_RECKONING.encode()[:40])
         reports = []
         deadline = time.monotonic() + 5
@@ -118,13 +124,8 @@ def test_an_over_long_line_is_dropped_as_it_streams_past_and_the_next_line_is_re
 
 
 def test_an_8_mb_line_over_tcp_is_read_a_bounded_slice_per_poll():
-    server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-    server.bind(("127.0.0.1", 0))
-    server.listen(1)
-    client = DvlClient("127.0.0.1", server.getsockname()[1])
+    server, client, conn = _connected()
     try:
-        client.poll(time.monotonic())
-        conn, _ = server.accept()
         flood = b"z" * (8 << 20) + b"\n" + GOLDEN_VELOCITY.encode() + b"\n"
         sender = threading.Thread(target=conn.sendall, args=(flood,))
         sender.start()
