@@ -88,10 +88,8 @@ def test_command_rate_and_esc_timeout_when_the_autopilot_dies(stack_factory):
     span = frames[-1].stamp_s - frames[0].stamp_s
     rate = len(raw) / span
     print(f"RawCommand {rate:.1f} Hz, AHRS {len(ahrs) / span:.1f} Hz over {span:.2f} s of wall time")
-    # A command per pass of the loop, on the newest AHRS sample: samples that queued behind a slow
-    # pass are superseded, not each answered (so a loaded machine sends fewer than the AHRS's 50 Hz;
-    # 219 commands for 465 samples in one fresh-clone run), and the ESCs need 20 Hz.
     assert rate >= 20.0
+    assert len(raw) >= 0.9 * len(ahrs)  # one command per AHRS sample
     running = {f.payload.esc_index: f.payload.rpm for f in frames if f.data_type_id == STATUS}
     assert any(abs(running[i]) > 100 for i in range(4)), running
 
