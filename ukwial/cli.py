@@ -98,13 +98,11 @@ def _cmd_autopilot(args: argparse.Namespace) -> int:
     finally:
         app.close()
     log.info(
-        "autopilot stopped after %d cycles (longest %.1f ms, %d over %.0f ms, %d AHRS samples superseded); "
-        "CAN dropped %s",
+        "autopilot stopped after %d cycles (longest %.1f ms, %d over %.0f ms); CAN dropped %s",
         app.cycles,
         app.budget.longest_s * 1e3,
         app.budget.overruns,
         app.budget.period_s * 1e3,
-        app.ahrs_superseded,
         dict(app.can_port.dropped),
     )
     return 0
