@@ -2,10 +2,8 @@
 
 The AHRS sample is the loop's clock (as an IMU-driven flight controller's is): navigation predicts to
 its timestamp, the DVL reports that arrived are fused, MAVLink input is handled, and one cycle of the
-core runs and sends ``esc.RawCommand``. Samples that queued behind a slow pass are each predicted
-through and the cycle runs once, on the newest, as ArduPilot's loop runs on its latest IMU sample.
-Hardware, the SITL over vcan0 and the in-process demo run this same code. Nothing blocks but the wait
-for the next CAN frame, bounded by the caller's timeout.
+core runs and sends ``esc.RawCommand``. Hardware, the SITL over vcan0 and the in-process demo run
+this same code. Nothing blocks but the wait for the next CAN frame, bounded by the caller's timeout.
 """
 
 from __future__ import annotations
@@ -81,7 +79,6 @@ class AutopilotApp(MavlinkIn):
     esc_status: dict[int, EscStatusSample] = field(default_factory=dict)
     nodes_seen: dict[int, float] = field(default_factory=dict)
     cycles: int = 0
-    ahrs_superseded: int = 0  # AHRS samples a newer one in the same poll left without a cycle
     rejected: dict[str, int] = field(default_factory=dict)
     faults: dict[str, int] = field(default_factory=dict)  # control cycles that raised, by exception type
     on_cycle: Callable[[CycleOutput], None] | None = None
@@ -173,7 +170,7 @@ class AutopilotApp(MavlinkIn):
         """Wait up to ``timeout_s`` for bus traffic, then process everything pending. Returns cycles run."""
         received = self.can_port.poll(timeout_s=timeout_s)
         t_busy = time.monotonic()
-        ran = taken = 0
+        ran = 0
         for r in received:
             if r.data_type_id == AHRS_DTID and r.source_node_id == self.config.can.ahrs_node_id:
                 try:
@@ -184,11 +181,16 @@ class AutopilotApp(MavlinkIn):
                     continue
                 if not self.navigator.on_ahrs(sample):
                     continue  # its clock went back or jumped: no control on it; the AHRS timeout runs
-                taken += 1
                 self._last_ahrs_wall_s = time.monotonic()
                 if self.navigator.ahrs_clock.resyncs != self._ahrs_resyncs:
                     self._ahrs_resyncs = self.navigator.ahrs_clock.resyncs
                     self.core.announce("AHRS clock reset: navigation re-synced", mavlink.MAV_SEVERITY_WARNING)
+                self._fuse_dvl()
+                self._handle_mavlink()
+                c0 = time.perf_counter()
+                ran += self._cycle()
+                if (late := self.budget.record(time.perf_counter() - c0)) is not None:
+                    self.core.announce(late, mavlink.MAV_SEVERITY_WARNING)
             elif r.data_type_id == ESC_STATUS_DTID:
                 s = esc_status_from_dronecan(r.payload, time.monotonic())
                 found = self.bus.escs.found.get(r.source_node_id)
@@ -200,17 +202,9 @@ class AutopilotApp(MavlinkIn):
                     self.esc_status[s.esc_index] = s
             elif r.data_type_id == NODE_STATUS_DTID:
                 self.nodes_seen[r.source_node_id] = r.stamp_s
-        self._fuse_dvl()
-        self._handle_mavlink()
-        if taken:
-            # Samples queued behind a slow pass are predicted through, not each controlled on: a
-            # command per stale sample would add the backlog's age to the loop's delay.
-            self.ahrs_superseded += taken - 1
-            c0 = time.perf_counter()
-            ran = self._cycle()
-            if (late := self.budget.record(time.perf_counter() - c0)) is not None:
-                self.core.announce(late, mavlink.MAV_SEVERITY_WARNING)
         if not ran:
+            self._fuse_dvl()
+            self._handle_mavlink()
             self._watchdog()
         self._check_bus()
         self.gcs.check(time.monotonic(), self.core, self.config.gcs_failsafe)
