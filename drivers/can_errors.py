@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass, field
+from errno import ENETDOWN
 from typing import Literal
 
 # Error classes, in the error frame's CAN id.
@@ -36,6 +37,7 @@ class ControllerState:
 
     state: State = "active"
     counts: Counter[str] = field(default_factory=Counter)
+    down_since_s: float = 0.0  # wall clock (the kernel's frame stamps are on it) when it went down
 
     def on_error_frame(self, can_id: int, data: bytes) -> State | None:
         """Count the frame's classes; the controller's new state if this frame changed it."""
@@ -54,14 +56,31 @@ class ControllerState:
             new = "warning"
         return self._become(new)
 
-    def on_receive_error(self) -> State | None:
+    def on_receive_error(self, now_s: float) -> State | None:
         """The socket's receive failed (the interface down, ENETDOWN): "down" if that is new."""
-        return self._become("down")
+        return self._down(now_s)
 
-    def on_receive(self) -> State | None:
-        """A frame received: a bus that was down is back, error active as after a restart. (SocketCAN
-        reports ENETDOWN once, then a receive just waits, so only a frame proves the bus is up.)"""
+    def on_send_error(self, errno: int | None, now_s: float) -> State | None:
+        """A send failed; ENETDOWN is the interface down. (SocketCAN says ENETDOWN to a receive
+        once, then a receive just waits, so the sends are what keep saying it.)"""
+        return self._down(now_s) if errno == ENETDOWN else None
+
+    def on_send(self) -> State | None:
+        """A frame sent: the interface is up again, error active as after a restart."""
         return self._become("active") if self.state == "down" else None
+
+    def on_receive(self, stamp_s: float) -> State | None:
+        """A frame received: a bus that was down is back, unless the frame is older than the moment
+        it went down (one queued before then, handed out after the error)."""
+        if self.state != "down" or stamp_s <= self.down_since_s:
+            return None
+        return self._become("active")
+
+    def _down(self, now_s: float) -> State | None:
+        if self.state == "down":
+            return None
+        self.down_since_s = now_s
+        return self._become("down")
 
     def _become(self, new: State) -> State | None:
         if new == self.state:

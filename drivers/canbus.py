@@ -115,14 +115,14 @@ class BusDriver(AbstractDriver):  # type: ignore[misc]
                 msg = self.bus.recv(timeout=wait)
             except can.CanError as err:
                 self.dropped["rx_error"] += 1
-                if self.controller.on_receive_error() is not None:
+                if self.controller.on_receive_error(time.time()) is not None:
                     log.warning("CAN receive failing: %s", err)
                 # The wait asked for, taken: a socket that fails at once must not spin its caller.
                 time.sleep(wait)
                 return None
             if msg is None:
                 return None
-            if self.controller.on_receive() is not None:
+            if self.controller.on_receive(msg.timestamp) is not None:
                 log.warning("CAN frames arriving again")
             wait = 0.0
             self.budget -= 1
@@ -166,10 +166,14 @@ class BusDriver(AbstractDriver):  # type: ignore[misc]
             # A full queue on the bus is a status, not a crash: the next cycle sends afresh.
             self.dropped["tx_error"] += 1
             log.debug("CAN send failed: %s", err)
+            if self.controller.on_send_error(getattr(err, "error_code", None), time.time()):
+                log.warning("CAN send failing: %s", err)
             if not tail & _END:
                 self._abandoned = key
             return
         self.sent_frames += 1
+        if self.controller.on_send() is not None:
+            log.warning("CAN frames going out again")
 
     def close(self) -> None:
         self.bus.shutdown()

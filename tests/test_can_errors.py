@@ -3,6 +3,8 @@ port, and reported by the autopilot once per change: bus-off clears the thruster
 
 from __future__ import annotations
 
+import time
+
 import can
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -80,32 +82,36 @@ def test_the_autopilot_says_bus_off_once_clears_the_thrusters_health_and_says_it
         loop.close()
 
 
+ENETDOWN_RX = can.CanOperationError("Error receiving: Network is down", 100)
+ENETDOWN_TX = can.CanOperationError("Failed to transmit: Network is down", 100)
+
+
 class _InterfaceDown(can.BusABC):
-    """A bus whose socket fails as SocketCAN's does with its interface down (ENETDOWN), until told."""
+    """A bus whose socket fails at once on every receive and send (ENETDOWN), until told: the worst
+    case for a caller's loop, where SocketCAN itself says ENETDOWN to one receive only."""
 
     def __init__(self) -> None:
         super().__init__(channel="down")
         self.down = True
-        self.calls = 0
 
     def _recv_internal(self, timeout):
-        self.calls += 1
         if self.down:
-            raise can.CanOperationError("Error receiving: [Errno 100] Network is down")
+            raise ENETDOWN_RX
         # Up again: another node's frame (a one-frame transfer from node 20).
         frame = can.Message(
-            arbitration_id=(16 << 24) | (341 << 8) | 20, data=bytes([0xC0]), is_extended_id=True
+            arbitration_id=(16 << 24) | (341 << 8) | 20,
+            data=bytes([0xC0]),
+            is_extended_id=True,
+            timestamp=time.time(),
         )
         return frame, False
 
     def send(self, msg, timeout=None):
         if self.down:
-            raise can.CanOperationError("Failed to transmit: [Errno 100] Network is down")
+            raise ENETDOWN_TX
 
 
 def test_a_bus_that_is_down_is_said_once_and_the_poll_waits_instead_of_spinning():
-    import time
-
     bus = _InterfaceDown()
     port = DroneCANPort(bus, node_id=10)
     try:
@@ -123,21 +129,52 @@ def test_a_bus_that_is_down_is_said_once_and_the_poll_waits_instead_of_spinning(
         port.close()
 
 
+def test_down_is_kept_by_the_sends_and_not_undone_by_a_frame_queued_before_it():
+    c = ControllerState()
+    assert c.on_send_error(105, now_s=100.0) is None  # ENOBUFS, a full queue: not down
+    assert c.on_receive_error(now_s=100.0) == "down"
+    assert c.on_receive(stamp_s=99.9) is None and c.state == "down"  # queued before the error
+    assert c.on_send_error(100, now_s=100.1) is None and c.state == "down"  # said once
+    assert c.on_send() == "active"
+    assert c.on_send_error(100, now_s=101.0) == "down"  # a send alone says it
+    assert c.on_receive(stamp_s=101.5) == "active"
+
+
 class _Unplugged(can.BusABC):
-    """The autopilot's own bus, its interface taken down and up as ``ip link set vcan0 down`` does."""
+    """The autopilot's own bus, its interface taken down and up as ``ip link set vcan0 down`` does:
+    ENETDOWN to the next receive, which then hands out a frame queued before (as CI saw), then
+    receives that find nothing; sends fail with ENETDOWN while down."""
 
     def __init__(self, inner: can.BusABC) -> None:
         super().__init__(channel="unplugged")
-        self.inner, self.down = inner, False
+        self.inner, self._down, self.told = inner, False, False
+        self.queued: list[can.Message] = []
+
+    @property
+    def down(self) -> bool:
+        return self._down
+
+    @down.setter
+    def down(self, value: bool) -> None:
+        self._down, self.told = value, False
 
     def _recv_internal(self, timeout):
-        if self.down:
-            raise can.CanOperationError("Error receiving: [Errno 100] Network is down")
+        if self._down:
+            if not self.told:
+                self.told = True
+                msg, _ = self.inner._recv_internal(0.0)
+                if msg is not None:
+                    self.queued.append(msg)
+                raise ENETDOWN_RX
+            if self.queued:
+                return self.queued.pop(), False
+            time.sleep(timeout or 0.0)
+            return None, False
         return self.inner._recv_internal(timeout)
 
     def send(self, msg, timeout=None):
-        if self.down:
-            raise can.CanOperationError("Failed to transmit: [Errno 100] Network is down")
+        if self._down:
+            raise ENETDOWN_TX
         self.inner.send(msg, timeout)
 
     def shutdown(self):

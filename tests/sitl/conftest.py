@@ -40,6 +40,9 @@ def vcan0() -> str:
 @pytest.fixture
 def stack_factory(vcan0, tmp_path) -> Iterator:
     stacks: list[Stack] = []
+    flags = int(Path("/sys/class/net/vcan0/flags").read_text(), 16)
+    if not flags & 0x1:  # IFF_UP; a socket binds to a down interface, so the check above passes
+        pytest.fail("vcan0 is down: a test before this one left it so")
 
     def make(*, lockstep: bool, scenario: Path = ROOT / "sitl" / "scenarios" / "box.toml") -> Stack:
         s = Stack(vcan0, tmp_path / f"stack{len(stacks)}", lockstep, scenario)

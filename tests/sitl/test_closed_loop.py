@@ -193,11 +193,14 @@ def test_vcan0_down_and_up_mid_mission_is_said_waited_out_and_flown_on(stack_fac
     cpu0 = _cpu_s(pid)
     subprocess.run(["ip", "link", "set", "vcan0", "down"], check=True)
     down_at = time.monotonic()
-    gcs.wait_for("STATUSTEXT", 5, lambda m: "CAN bus down" in m.text)
-    said_s = time.monotonic() - down_at
-    time.sleep(max(0.0, 3.0 - (time.monotonic() - down_at)))
-    cpu = (_cpu_s(pid) - cpu0) / (time.monotonic() - down_at)
-    subprocess.run(["ip", "link", "set", "vcan0", "up"], check=True)
+    try:
+        gcs.wait_for("STATUSTEXT", 5, lambda m: "CAN bus down" in m.text)
+        said_s = time.monotonic() - down_at
+        time.sleep(max(0.0, 3.0 - (time.monotonic() - down_at)))
+        cpu = (_cpu_s(pid) - cpu0) / (time.monotonic() - down_at)
+    finally:
+        # Up whatever happened: every test after this one shares the guest's vcan0.
+        subprocess.run(["ip", "link", "set", "vcan0", "up"], check=True)
     up_sim_s = stack.sim_time()
     gcs.wait_for("STATUSTEXT", 10, lambda m: "CAN bus back" in m.text)
     stack.wait_sim_time(up_sim_s + 5.0, 60)
