@@ -112,7 +112,7 @@ def test_node_monitor_sees_every_node_with_info_and_health(stack_factory, tmp_pa
 
 
 @pytest.mark.timeout(1200)  # two stack starts and the box track (225-444 s in CI)
-def test_escs_allocated_dynamically_same_ids_after_restart_and_fly_the_box(vcan0, tmp_path):
+def test_escs_allocated_dynamically_same_ids_after_restart_and_fly_two_legs(vcan0, tmp_path):
     scenario = scenario_with(BOX, tmp_path / "box_dna.toml", "dynamic_node_id = true")
     workdir = tmp_path / "stack"
     allocated = []
@@ -133,11 +133,13 @@ def test_escs_allocated_dynamically_same_ids_after_restart_and_fly_the_box(vcan0
                     mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, Mode.AUTO
                 )
                 assert ack.result == mavlink.MAV_RESULT_ACCEPTED
-                stack.wait_for("STATUSTEXT", 600, lambda m: "Track complete" in m.text)
+                # Two legs and the 45 deg turn between them: every horizontal thruster worked on
+                # its allocated id (the whole box is the lockstep closed-loop test's).
+                stack.wait_for("STATUSTEXT", 300, lambda m: "Reached turn point 2" in m.text)
                 reached = [
                     m.text for m in gcs.seen if m.get_type() == "STATUSTEXT" and "Reached turn" in m.text
                 ]
-                assert reached == [f"Reached turn point {i}" for i in range(1, 5)]
+                assert reached == ["Reached turn point 1", "Reached turn point 2"]
         finally:
             tool.close()
             stack.stop()

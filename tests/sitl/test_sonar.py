@@ -193,6 +193,19 @@ def _in_sector(s, half_sector_deg=60.0, range_m=120.0) -> bool:
 ABEAM = ROOT / "sitl" / "scenarios" / "abeam.toml"
 
 
+def _until_opening(stack, by_m: float, sim_s: float) -> list[dict]:
+    """The truth once the contact's range has opened ``by_m`` past its least so far."""
+    end = stack.sim_time() + sim_s
+    while True:
+        truth = stack.truth()
+        ranges = [_distance(s) for s in truth]
+        if ranges and ranges[-1] > min(ranges) + by_m:
+            return truth
+        if stack.sim_time() > end:
+            raise AssertionError(f"range not opening {sim_s:.0f} s after passed: {ranges[-1]:.1f} m")
+        stack.wait_sim_time(stack.sim_time() + 5.0, 120)
+
+
 def test_a_contact_on_a_collision_course_from_abeam_is_seen_and_avoided_over_vcan0(stack_factory, tmp_path):
     """The contact keeps a bearing of 090 (never inside a bow sector): the survey's full circle
     finds it, the sectors go to it, it is confirmed and passed at no less than D_b."""
@@ -203,14 +216,20 @@ def test_a_contact_on_a_collision_course_from_abeam_is_seen_and_avoided_over_vca
     gcs = _armed_in_auto(stack)
     stack.wait_for("AIS_VESSEL", 300)
     t_first = stack.sim_time()
-    stack.wait_for("MISSION_ITEM_REACHED", 600)
+    # The range opening 5 m past its least after "passed" ends the encounter (the return to the track
+    # is P1's and P2's to check). The return itself may close the range further, so "passed" is not
+    # enough: one run's least range came 20 s after it.
+    stack.wait_for("STATUSTEXT", 600, lambda m: m.text.startswith("Avoidance return"))
+    truth = _until_opening(stack, by_m=5.0, sim_s=300.0)
     gcs.drain()
-    truth = stack.truth()
     # It was abeam, outside the bow's sector, until it was confirmed.
     before = [s for s in truth if s["t_s"] <= t_first]
     assert before and not any(_in_sector(s) for s in before[: len(before) // 2])
     texts = [m.text for m in gcs.seen if m.get_type() == "STATUSTEXT"]
     assert any(t.startswith("Avoidance") for t in texts), texts
     cpa = min(_distance(s) for s in truth)
-    print(f"abeam: first AIS_VESSEL at about {t_first:.1f} s, CPA {cpa:.1f} m (D_b {d_b})")
+    print(
+        f"abeam: first AIS_VESSEL at about {t_first:.1f} s, CPA {cpa:.1f} m (D_b {d_b}),"
+        f" {_distance(truth[-1]):.1f} m at {truth[-1]['t_s']:.0f} s"
+    )
     assert cpa >= d_b
