@@ -89,6 +89,7 @@ class AutopilotApp(MavlinkIn):
     _failsafe_active: bool = False
     _ahrs_resyncs: int = 0
     _can_state: str = "active"
+    _bus_returns: int = 0  # the CAN bus's returns from bus-off or down already resumed from
     _fault_active: bool = False
     _reported: int = 0
     _last_zero_wall_s: float = 0.0
@@ -243,9 +244,14 @@ class AutopilotApp(MavlinkIn):
         own = self.navigator.solution()
         if own is None:
             return 0
+        resume = self._failsafe_active or self.can_port.controller.returns != self._bus_returns
         if self._failsafe_active:
             self._failsafe_active = False
             self.core.announce("AHRS back")
+        if resume:
+            # From the motion the vehicle has now, not from references and wind-up of before the gap.
+            self._bus_returns = self.can_port.controller.returns
+            self.core.controller.reset(own.u_mps, own.v_mps, own.yaw_rate_radps)
         try:
             self.sonar_front.step(own, self.core, self.config.sonar, self._reject)
             if self._planner is not None:

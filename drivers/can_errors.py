@@ -37,6 +37,7 @@ class ControllerState:
 
     state: State = "active"
     counts: Counter[str] = field(default_factory=Counter)
+    returns: int = 0  # times the bus came back from bus-off or down, for its users to resume afresh
     down_since_s: float = 0.0  # wall clock (the kernel's frame stamps are on it) when it went down
 
     def on_error_frame(self, can_id: int, data: bytes) -> State | None:
@@ -85,5 +86,7 @@ class ControllerState:
     def _become(self, new: State) -> State | None:
         if new == self.state:
             return None
+        if new == "active" and self.state in ("bus_off", "down"):
+            self.returns += 1
         self.state = new
         return new

@@ -138,6 +138,7 @@ def test_down_is_kept_by_the_sends_and_not_undone_by_a_frame_queued_before_it():
     assert c.on_send() == "active"
     assert c.on_send_error(100, now_s=101.0) == "down"  # a send alone says it
     assert c.on_receive(stamp_s=101.5) == "active"
+    assert c.returns == 2  # each return from down, for the autopilot to resume afresh
 
 
 class _Unplugged(can.BusABC):
@@ -196,13 +197,21 @@ def test_the_autopilot_says_the_bus_is_down_once_clears_the_thrusters_health_and
         assert loop.app._health().escs
         unplugged.down = True
         cycles = loop.app.cycles
+        controller = loop.app.core.controller
+        controller.i_surge, controller.u_ref = 999.0, 1.5  # wind-up and a reference from before the gap
         loop.run_until(5.5)
         assert heard.count((mavlink.MAV_SEVERITY_CRITICAL, "CAN bus down: thrusters unreachable")) == 1
         assert not loop.app._health().escs and loop.app.cycles == cycles  # no AHRS, no cycle
+        at_back: list[tuple[float, float]] = []
+        record = loop.app.on_cycle
+        loop.app.on_cycle = lambda out: (at_back.append((controller.i_surge, controller.u_ref)), record(out))
         unplugged.down = False
         loop.run_until(8.0)
         assert (mavlink.MAV_SEVERITY_INFO, "CAN bus back to error active") in heard
         assert loop.app.cycles > cycles and loop.app._health().escs
+        # The first cycle after resumed from the vehicle's own motion: the stale values are gone.
+        surge_i, u_ref = at_back[0]
+        assert abs(surge_i) < 20.0 and u_ref < 1.1, at_back[:3]
     finally:
         loop.close()
         unplugged.shutdown()
