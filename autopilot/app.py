@@ -31,6 +31,7 @@ from autopilot.mavlink_in import MavlinkIn
 from autopilot.mission import MissionServer, Origin
 from autopilot.pilot_failsafe import PilotFailsafe
 from autopilot.plan_worker import PlanWorker
+from autopilot.sonar_failsafe import SonarFailsafe
 from autopilot.sonar_front import SonarFront
 from autopilot.vehicle import CycleOutput, VehicleCore
 from drivers.ahrs import AhrsDecodeError, ahrs_from_dronecan
@@ -101,6 +102,7 @@ class AutopilotApp(MavlinkIn):
     bus: BusNode = field(init=False)
     gcs: GcsFailsafe = field(default_factory=GcsFailsafe)
     pilot_fs: PilotFailsafe = field(default_factory=PilotFailsafe)
+    sonar_fs: SonarFailsafe = field(default_factory=SonarFailsafe)
     # The telemetry streams' clock: the wall's, or the simulation's when a lockstep loop runs faster.
     stream_clock: Callable[[], float] = time.monotonic
 
@@ -209,6 +211,11 @@ class AutopilotApp(MavlinkIn):
             self._watchdog()
         self._check_bus()
         self.gcs.check(time.monotonic(), self.core, self.config.gcs_failsafe)
+        if self.sonar is not None and self.sonar_fs.check(
+            time.monotonic(), self.sonar.answered_s, self.core, self.config.sonar_failsafe
+        ):
+            self.sonar_front.drop_contacts()
+            self.core.contacts = []
         if self.core.last_stamp_s is not None:
             self.pilot_fs.check(self.core.last_stamp_s, self.core, self.config.pilot_failsafe)
         self._periodic()
@@ -323,6 +330,7 @@ class AutopilotApp(MavlinkIn):
             escs=escs,
             armed=self.core.armed,
             control=not self._fault_active,
+            sonar=None if self.sonar is None else not self.sonar_fs.lost,
         )
 
     def _build(self, name: str) -> Any:

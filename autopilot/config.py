@@ -13,6 +13,7 @@ from autopilot.gcs_failsafe import GcsFailsafeParams
 from autopilot.guidance import GuidanceParams
 from autopilot.link_policy import Commanders, parse_component
 from autopilot.pilot_failsafe import PilotFailsafeParams
+from autopilot.sonar_failsafe import SonarFailsafeParams
 from autopilot.sonar_schedule import SCHEDULES, SweepSchedule, schedule
 from autopilot.sonar_steering import DEFAULT_STEERING, STEERING
 from autopilot.vehicle import CoreParams, FailsafeParams
@@ -275,6 +276,7 @@ class AutopilotConfig:
     failsafe: FailsafeParams = field(default_factory=FailsafeParams)
     gcs_failsafe: GcsFailsafeParams = field(default_factory=GcsFailsafeParams)
     pilot_failsafe: PilotFailsafeParams = field(default_factory=PilotFailsafeParams)
+    sonar_failsafe: SonarFailsafeParams = field(default_factory=SonarFailsafeParams)
     mission: MissionSection = field(default_factory=MissionSection)
     origin: OriginSection = field(default_factory=OriginSection)
     sonar: SonarSection = field(default_factory=SonarSection)

@@ -104,6 +104,20 @@ PARAMS: tuple[ParamSpec, ...] = (
         "FS_GCS_ENABLE", "gcs_failsafe", "enable", INT32, 0, 3, "GCS lost: 0 off, 1 warn, 2 disarm, 3 hold"
     ),
     ParamSpec("FS_GCS_TIMEOUT", "gcs_failsafe", "timeout_s", REAL32, 1, 120, "GCS heartbeat timeout, s"),
+    ParamSpec(
+        "FS_SONAR_ENABLE",
+        "sonar_failsafe",
+        "enable",
+        INT32,
+        0,
+        3,
+        "sonar lost: 0 off, 1 warn, 2 slow, 3 hold",
+    ),
+    ParamSpec("FS_SONAR_TIMEOUT", "sonar_failsafe", "timeout_s", REAL32, 1, 120, "no sonar echo timeout, s"),
+    ParamSpec("FS_SONAR_COAST", "sonar_failsafe", "coast_s", REAL32, 1, 600, "no echo: contacts dropped, s"),
+    ParamSpec(
+        "FS_SONAR_SPEED", "sonar_failsafe", "slow_speed_mps", REAL32, 0.05, 1.5, "sonar lost: speed, m/s"
+    ),
     ParamSpec("FS_AHRS_TIMEOUT", "can", "ahrs_timeout_s", REAL32, 0.05, 10, "no AHRS: stop thrusters, s"),
     ParamSpec(
         "NAV_DVL_TIMEOUT", "navigation", "max_dvl_age_s", REAL32, 0.1, 30, "no DVL: position unhealthy, s"

@@ -86,6 +86,10 @@ class SonarFront:
         centre = self.client.swept_centre_rad  # of the sweep just ended, for its coverage
         found = cluster(self._echoes, profile, self.detector)
         self._echoes = []
+        if 2 * self.client.swept_answers < self.client.swept_beams:
+            # Beams given up are not sea seen empty: the tracks coast instead of counting misses.
+            reject("sweep_unanswered")
+            return
         noise = MeasurementNoise(
             c.range_sigma_m, math.radians(c.bearing_sigma_deg), math.radians(c.heading_sigma_deg)
         )
@@ -129,6 +133,14 @@ class SonarFront:
                 core.announce(
                     f"Contact {e.track_id}: {e.distance_m:.0f} m, {math.degrees(e.bearing_rad) % 360:.0f} deg"
                 )
+
+    def drop_contacts(self) -> int:
+        """Forget every track (the sonar-loss failsafe's, after its coast): how many there were."""
+        n = len(self.tracker.tracks)
+        self.tracker.deleted += n
+        self.tracker.tracks.clear()
+        self.contacts = []
+        return n
 
     def close(self) -> None:
         if self.client is not None:

@@ -43,12 +43,13 @@ class Health:
     escs: bool
     armed: bool
     control: bool = True  # False from a fault of the control cycle until a cycle runs again
+    sonar: bool | None = None  # None: no sonar configured; False: the sonar-loss failsafe declared
 
 
 def failing(h: Health) -> bool:
     """A failsafe is in force (HEARTBEAT's CRITICAL, as ArduSub's): no AHRS, a control fault, or no
-    position while armed."""
-    return not h.ahrs or not h.control or (h.armed and not h.dvl)
+    position or no sonar while armed."""
+    return not h.ahrs or not h.control or (h.armed and (not h.dvl or h.sonar is False))
 
 
 def heartbeat(mode: Mode, armed: bool, critical: bool = False) -> mavlink.MAVLink_heartbeat_message:
@@ -83,6 +84,10 @@ def sys_status(h: Health, load_fraction: float) -> mavlink.MAVLink_sys_status_me
         S.MAV_SYS_STATUS_SENSOR_YAW_POSITION: h.ahrs and h.control,
         S.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL: h.ahrs and h.dvl and h.control,
     }
+    if h.sonar is not None:
+        sensors[S.MAV_SYS_STATUS_SENSOR_PROXIMITY] = (
+            h.sonar
+        )  # the scanning sonar, as ArduPilot's rangefinders
     present = 0
     healthy = 0
     for bit, ok in sensors.items():

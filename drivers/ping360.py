@@ -116,6 +116,12 @@ class Ping360Client:
     # datagram, or a sonar (or simulator) late by a moment, must not leave a hole in the sweep.
     request_retries: int = 2
     _retries: int = 0
+    # Wall time of the last answer taken (of the first request, before any), for the sonar-loss
+    # failsafe: a sonar never answering is lost, one never asked is not.
+    answered_s: float | None = None
+    swept_answers: int = 0  # beams answered in the last completed sweep, of ``swept_beams``
+    swept_beams: int = 0
+    _answers: int = 0
     _sock: socket.socket = field(init=False)
     _peer: tuple[str, int] = field(init=False)
     _parser: PingParser = field(default_factory=PingParser)
@@ -164,6 +170,8 @@ class Ping360Client:
                     if ping is not None:
                         pings.append(ping)
                         self._retries = 0
+                        self._answers += 1
+                        self.answered_s = wall_s
                         swept |= self._advance()
             errors = self._parser.errors
             if errors:
@@ -183,6 +191,8 @@ class Ping360Client:
             try:
                 self._sock.sendto(transducer_request(self.profile, angle), (self.host, self.port))
                 self._outstanding = (angle, wall_s, pose)
+                if self.answered_s is None:
+                    self.answered_s = wall_s
             except OSError:
                 self.rejected["send_error"] += 1
         return pings, swept
@@ -205,6 +215,7 @@ class Ping360Client:
             return False
         self.swept_centre_rad = self._centre * 2 * math.pi / GRADIANS
         self.swept_circle = self._circle
+        self.swept_answers, self.swept_beams, self._answers = self._answers, len(self._angles), 0
         self._centre, self._circle = self._next_centre, self._next_circle
         # The next sweep starts where the head is, going back (a sector) or round on (the circle).
         self._angles = self._circle_angles() if self._circle else self.profile.angles()

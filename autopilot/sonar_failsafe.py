@@ -1,0 +1,94 @@
+"""The sonar-loss failsafe: the avoidance's only sensor of contacts gone silent.
+
+ArduSub has no sonar failsafe, so the names follow its ``FS_*`` style. The loss is declared when no
+ping has been answered for ``FS_SONAR_TIMEOUT`` (wall clock, as the sonar's own request timeout),
+announced CRITICAL, repeated every 30 s, and acted on while armed: 1 warns, 2 slows the track to
+``FS_SONAR_SPEED`` (the speed reference ramps down at the controller's acceleration limit), 3 holds
+position. Meanwhile the contacts coast, their covariance growing; after ``FS_SONAR_COAST`` of loss
+they are dropped, said once, since a prediction that old is no longer a contact. The return is
+announced and restores nothing, as ArduSub's failsafes: the operator sets the speed or mode again.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from autopilot.modes import Mode
+from autopilot.vehicle import VehicleCore
+
+ACTIONS = {0: "disabled", 1: "warning only", 2: "slowing", 3: "holding position"}
+REPEAT_S = 30.0  # as the ground-station failsafe's repeat
+
+
+@dataclass(frozen=True)
+class SonarFailsafeParams:
+    # 1: warn only, as the ground-station failsafe's default: a spurious loss must not change how
+    # the vehicle flies unless its operator asked for that.
+    enable: int = 1
+    timeout_s: float = 5.0
+    coast_s: float = 30.0
+    slow_speed_mps: float = 0.3
+
+    def validate(self) -> None:
+        if self.enable not in ACTIONS:
+            raise ValueError("sonar_failsafe.enable is 0 (off), 1 (warn), 2 (slow) or 3 (hold position)")
+        if not 1.0 <= self.timeout_s <= 120.0:
+            raise ValueError("sonar_failsafe.timeout_s is 1-120 s")
+        if not self.timeout_s <= self.coast_s <= 600.0:
+            raise ValueError("sonar_failsafe.coast_s is from timeout_s to 600 s")
+        if not 0.05 <= self.slow_speed_mps <= 1.5:
+            raise ValueError("sonar_failsafe.slow_speed_mps is 0.05-1.5 m/s")
+
+
+@dataclass
+class SonarFailsafe:
+    """The sonar's liveness on the monotonic clock, and what its loss does to the core."""
+
+    since_s: float | None = None  # the sonar's last answer (its first request, before any)
+    lost: bool = False
+    dropped: bool = False  # this loss's contacts dropped
+    _warned_s: float = -math.inf
+
+    def check(
+        self, now_s: float, answered_s: float | None, core: VehicleCore, p: SonarFailsafeParams
+    ) -> bool:
+        """Declare the loss after ``p.timeout_s`` without an answer, act on it, say the return; True
+        once per loss, when its contacts are to be dropped."""
+        if answered_s is not None and (self.since_s is None or answered_s > self.since_s):
+            self.since_s = answered_s
+            if self.lost:
+                self.lost = self.dropped = False
+                core.announce("Sonar back", mavlink.MAV_SEVERITY_WARNING)
+        if p.enable == 0 or self.since_s is None or now_s - self.since_s <= p.timeout_s:
+            return False
+        if not self.lost:
+            self.lost, self._warned_s = True, now_s
+            core.announce(
+                f"Sonar lost: no echo {p.timeout_s:.0f} s, {self._act(core, p)}",
+                mavlink.MAV_SEVERITY_CRITICAL,
+            )
+        elif now_s - self._warned_s >= REPEAT_S:
+            self._warned_s = now_s
+            core.announce("Sonar failsafe: still no echo", mavlink.MAV_SEVERITY_WARNING)
+        if not self.dropped and now_s - self.since_s >= p.coast_s:
+            self.dropped = True
+            core.announce(f"Sonar silent {p.coast_s:.0f} s: contacts dropped", mavlink.MAV_SEVERITY_CRITICAL)
+            return True
+        return False
+
+    def _act(self, core: VehicleCore, p: SonarFailsafeParams) -> str:
+        if not core.armed or p.enable == 1:
+            return ACTIONS[1]
+        if p.enable == 2 and core.mode == Mode.AUTO:
+            core.cruise_speed_mps = min(core.cruise_speed_mps, p.slow_speed_mps)
+            return f"{ACTIONS[2]} to {core.cruise_speed_mps:.1f} m/s"
+        if p.enable == 3 and core.mode in (Mode.AUTO, Mode.GUIDED):
+            result, _ = core.set_mode(Mode.POSHOLD)
+            if result == mavlink.MAV_RESULT_ACCEPTED:
+                return ACTIONS[3]
+            core.arm(False)  # no position to hold: stop instead
+            return "disarmed"
+        return ACTIONS[1]  # not flying a track: nothing to slow or hold
