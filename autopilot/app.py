@@ -211,8 +211,11 @@ class AutopilotApp(MavlinkIn):
             self._watchdog()
         self._check_bus()
         self.gcs.check(time.monotonic(), self.core, self.config.gcs_failsafe)
-        if self.sonar is not None and self.sonar_fs.check(
-            time.monotonic(), self.sonar.answered_s, self.core, self.config.sonar_failsafe
+        now_s = self.core.last_stamp_s  # the vehicle's clock, as the pilot-input failsafe's
+        if (
+            self.sonar is not None
+            and now_s is not None
+            and self.sonar_fs.check(now_s, self.sonar.answered_s, self.core, self.config.sonar_failsafe)
         ):
             self.sonar_front.drop_contacts()
             self.core.contacts = []

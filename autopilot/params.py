@@ -111,7 +111,7 @@ PARAMS: tuple[ParamSpec, ...] = (
         INT32,
         0,
         3,
-        "sonar lost: 0 off, 1 warn, 2 slow, 3 hold",
+        "sonar lost: 0 off, 1 warn, 2 stop, 3 hold",
     ),
     ParamSpec("FS_SONAR_TIMEOUT", "sonar_failsafe", "timeout_s", REAL32, 1, 120, "no sonar echo timeout, s"),
     ParamSpec("FS_SONAR_COAST", "sonar_failsafe", "coast_s", REAL32, 1, 600, "no echo: contacts dropped, s"),

@@ -1,12 +1,14 @@
-"""The sonar-loss failsafe: the avoidance's only sensor of contacts gone silent.
+"""The sonar-loss failsafe: the avoidance's only sensor of contacts gone silent (SAFETY-CASES D1, D2).
 
 ArduSub has no sonar failsafe, so the names follow its ``FS_*`` style. The loss is declared when no
-ping has been answered for ``FS_SONAR_TIMEOUT`` (wall clock, as the sonar's own request timeout),
-announced CRITICAL, repeated every 30 s, and acted on while armed: 1 warns, 2 slows the track to
-``FS_SONAR_SPEED`` (the speed reference ramps down at the controller's acceleration limit), 3 holds
-position. Meanwhile the contacts coast, their covariance growing; after ``FS_SONAR_COAST`` of loss
-they are dropped, said once, since a prediction that old is no longer a contact. The return is
-announced and restores nothing, as ArduSub's failsafes: the operator sets the speed or mode again.
+ping has been answered for ``FS_SONAR_TIMEOUT`` of the vehicle's time (the navigation's, as the pilot
+input's timeout: lockstep runs at any speed decide the same), announced CRITICAL, repeated every 30 s,
+and acted on while armed: 1 warns; 2 (the default) stops on the track, the speed setpoint to
+``FS_SONAR_SPEED`` (0: the reference ramps down at the controller's acceleration limit) and back to
+what it was when the sonar returns, unless the operator changed it meanwhile; 3 holds position,
+with no automatic return. The contacts coast meanwhile, their covariance growing; after
+``FS_SONAR_COAST`` without an echo they are dropped, said once, since a prediction that old is no
+longer a contact.
 """
 
 from __future__ import annotations
@@ -19,18 +21,18 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from autopilot.modes import Mode
 from autopilot.vehicle import VehicleCore
 
-ACTIONS = {0: "disabled", 1: "warning only", 2: "slowing", 3: "holding position"}
+ACTIONS = {0: "disabled", 1: "warning only", 2: "stopping", 3: "holding position"}
 REPEAT_S = 30.0  # as the ground-station failsafe's repeat
 
 
 @dataclass(frozen=True)
 class SonarFailsafeParams:
-    # 1: warn only, as the ground-station failsafe's default: a spurious loss must not change how
-    # the vehicle flies unless its operator asked for that.
-    enable: int = 1
-    timeout_s: float = 5.0
-    coast_s: float = 30.0
-    slow_speed_mps: float = 0.3
+    # D1's figures: a loss said 2 s after the last echo (a lost datagram is asked again after 1 s, so
+    # less would trip on one), contacts dropped by 5 s, the speed setpoint to 0 at the loss.
+    enable: int = 2
+    timeout_s: float = 2.0
+    coast_s: float = 5.0
+    slow_speed_mps: float = 0.0
 
     def validate(self) -> None:
         if self.enable not in ACTIONS:
@@ -39,8 +41,8 @@ class SonarFailsafeParams:
             raise ValueError("sonar_failsafe.timeout_s is 1-120 s")
         if not self.timeout_s <= self.coast_s <= 600.0:
             raise ValueError("sonar_failsafe.coast_s is from timeout_s to 600 s")
-        if not 0.05 <= self.slow_speed_mps <= 1.5:
-            raise ValueError("sonar_failsafe.slow_speed_mps is 0.05-1.5 m/s")
+        if not 0.0 <= self.slow_speed_mps <= 1.5:
+            raise ValueError("sonar_failsafe.slow_speed_mps is 0-1.5 m/s")
 
 
 @dataclass
@@ -50,6 +52,7 @@ class SonarFailsafe:
     since_s: float | None = None  # the sonar's last answer (its first request, before any)
     lost: bool = False
     dropped: bool = False  # this loss's contacts dropped
+    _slowed: tuple[float, float] | None = None  # (the speed replaced, the speed set) by action 2
     _warned_s: float = -math.inf
 
     def check(
@@ -61,7 +64,7 @@ class SonarFailsafe:
             self.since_s = answered_s
             if self.lost:
                 self.lost = self.dropped = False
-                core.announce("Sonar back", mavlink.MAV_SEVERITY_WARNING)
+                core.announce(f"Sonar back{self._restore(core)}", mavlink.MAV_SEVERITY_WARNING)
         if p.enable == 0 or self.since_s is None or now_s - self.since_s <= p.timeout_s:
             return False
         if not self.lost:
@@ -83,8 +86,10 @@ class SonarFailsafe:
         if not core.armed or p.enable == 1:
             return ACTIONS[1]
         if p.enable == 2 and core.mode == Mode.AUTO:
-            core.cruise_speed_mps = min(core.cruise_speed_mps, p.slow_speed_mps)
-            return f"{ACTIONS[2]} to {core.cruise_speed_mps:.1f} m/s"
+            was = core.cruise_speed_mps
+            core.cruise_speed_mps = min(was, p.slow_speed_mps)
+            self._slowed = (was, core.cruise_speed_mps)
+            return f"{ACTIONS[2]} ({core.cruise_speed_mps:.1f} m/s)"
         if p.enable == 3 and core.mode in (Mode.AUTO, Mode.GUIDED):
             result, _ = core.set_mode(Mode.POSHOLD)
             if result == mavlink.MAV_RESULT_ACCEPTED:
@@ -92,3 +97,11 @@ class SonarFailsafe:
             core.arm(False)  # no position to hold: stop instead
             return "disarmed"
         return ACTIONS[1]  # not flying a track: nothing to slow or hold
+
+    def _restore(self, core: VehicleCore) -> str:
+        """Action 2's speed back, unless it was changed meanwhile (the operator's word stands)."""
+        slowed, self._slowed = self._slowed, None
+        if slowed is None or core.cruise_speed_mps != slowed[1]:
+            return ""
+        core.cruise_speed_mps = slowed[0]
+        return f": speed {slowed[0]:.1f} m/s again"

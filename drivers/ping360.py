@@ -116,8 +116,8 @@ class Ping360Client:
     # datagram, or a sonar (or simulator) late by a moment, must not leave a hole in the sweep.
     request_retries: int = 2
     _retries: int = 0
-    # Wall time of the last answer taken (of the first request, before any), for the sonar-loss
-    # failsafe: a sonar never answering is lost, one never asked is not.
+    # The vehicle's time (the pose stamp) of the last answer taken (of the first request, before
+    # any), for the sonar-loss failsafe: a sonar never answering is lost, one never asked is not.
     answered_s: float | None = None
     swept_answers: int = 0  # beams answered in the last completed sweep, of ``swept_beams``
     swept_beams: int = 0
@@ -171,7 +171,7 @@ class Ping360Client:
                         pings.append(ping)
                         self._retries = 0
                         self._answers += 1
-                        self.answered_s = wall_s
+                        self.answered_s = ping.stamp_s
                         swept |= self._advance()
             errors = self._parser.errors
             if errors:
@@ -192,7 +192,7 @@ class Ping360Client:
                 self._sock.sendto(transducer_request(self.profile, angle), (self.host, self.port))
                 self._outstanding = (angle, wall_s, pose)
                 if self.answered_s is None:
-                    self.answered_s = wall_s
+                    self.answered_s = pose.stamp_s
             except OSError:
                 self.rejected["send_error"] += 1
         return pings, swept

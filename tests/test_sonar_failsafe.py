@@ -20,13 +20,13 @@ from .test_gcs_failsafe import in_auto, texts
     ("enable", "said", "mode", "speed"),
     [
         (1, "warning only", Mode.AUTO, 1.0),
-        (2, "slowing to 0.3 m/s", Mode.AUTO, 0.3),
+        (2, "stopping (0.3 m/s)", Mode.AUTO, 0.3),
         (3, "holding position", Mode.POSHOLD, 1.0),
     ],
 )
 def test_the_loss_is_declared_at_the_timeout_and_acted_on(enable, said, mode, speed):
     core, fs = in_auto(), SonarFailsafe()
-    p = SonarFailsafeParams(enable=enable, timeout_s=5.0, coast_s=600.0)
+    p = SonarFailsafeParams(enable=enable, timeout_s=5.0, coast_s=600.0, slow_speed_mps=0.3)
     assert not fs.check(100.0, 100.0, core, p)
     assert not fs.check(104.9, 100.0, core, p) and not fs.lost and texts(core) == []
     assert not fs.check(105.1, 100.0, core, p)
@@ -38,15 +38,29 @@ def test_the_loss_is_declared_at_the_timeout_and_acted_on(enable, said, mode, sp
     assert texts(core) == ["Sonar failsafe: still no echo"]
 
 
-def test_the_contacts_are_dropped_once_after_the_coast_and_the_return_restores_nothing():
+def test_the_contacts_are_dropped_once_after_the_coast_and_the_return_restores_the_speed():
     core, fs, p = in_auto(), SonarFailsafe(), SonarFailsafeParams(enable=2, timeout_s=5.0, coast_s=30.0)
     fs.check(0.0, 0.0, core, p)
     drops = [t for t in (6.0, 29.9, 30.1, 31.0, 60.0) if fs.check(t, 0.0, core, p)]
-    assert drops == [30.1]
+    assert drops == [30.1] and core.cruise_speed_mps == 0.0
     assert "Sonar silent 30 s: contacts dropped" in texts(core)
     assert not fs.check(61.0, 60.5, core, p)  # an answer at 60.5 s
-    assert not fs.lost and texts(core) == ["Sonar back"]
-    assert core.cruise_speed_mps == 0.3 and core.mode == Mode.AUTO  # no automatic return
+    assert not fs.lost and texts(core) == ["Sonar back: speed 1.0 m/s again"]
+    assert core.cruise_speed_mps == 1.0 and core.mode == Mode.AUTO
+
+
+def test_a_speed_the_operator_set_meanwhile_stands_and_hold_has_no_automatic_return():
+    core, fs, p = in_auto(), SonarFailsafe(), SonarFailsafeParams(enable=2)
+    fs.check(0.0, 0.0, core, p)
+    fs.check(3.0, 0.0, core, p)
+    core.cruise_speed_mps = 0.5  # a DO_CHANGE_SPEED while it was lost
+    fs.check(4.0, 3.5, core, p)
+    assert core.cruise_speed_mps == 0.5 and texts(core)[-1] == "Sonar back"
+    core, fs, p = in_auto(), SonarFailsafe(), SonarFailsafeParams(enable=3)
+    fs.check(0.0, 0.0, core, p)
+    fs.check(3.0, 0.0, core, p)
+    fs.check(4.0, 3.5, core, p)
+    assert core.mode == Mode.POSHOLD and texts(core)[-1] == "Sonar back"
 
 
 def test_a_sonar_never_asked_is_not_lost_and_off_never_declares():
@@ -63,8 +77,8 @@ def test_hold_without_a_position_stops_instead():
     core, fs, p = in_auto(), SonarFailsafe(), SonarFailsafeParams(enable=3)
     core.own = core.own.__class__(**{**core.own.__dict__, "healthy": False})
     fs.check(0.0, 0.0, core, p)
-    fs.check(6.0, 0.0, core, p)
-    assert not core.armed and texts(core)[-1] == "Sonar lost: no echo 5 s, disarmed"
+    fs.check(2.5, 0.0, core, p)
+    assert not core.armed and texts(core)[-1] == "Sonar lost: no echo 2 s, disarmed"
 
 
 def test_sys_status_and_heartbeat_say_the_sonar():
@@ -87,4 +101,5 @@ def test_the_parameters_are_named_and_checked():
         SonarFailsafeParams(enable=4).validate()
     with pytest.raises(ValueError, match="coast_s"):
         SonarFailsafeParams(timeout_s=10.0, coast_s=5.0).validate()
-    assert AutopilotConfig().sonar_failsafe == SonarFailsafeParams()
+    # SAFETY-CASES D1: said 2 s after the last echo, dropped by 5 s, the speed setpoint to 0.
+    assert AutopilotConfig().sonar_failsafe == SonarFailsafeParams(2, 2.0, 5.0, 0.0)

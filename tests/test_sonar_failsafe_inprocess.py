@@ -1,6 +1,7 @@
-"""The sonar stopped and restarted under the in-process autopilot (issue 28's sonar loss): declared
-after FS_SONAR_TIMEOUT, the track slowed, the contacts coasting with growing uncertainty and then
-dropped after FS_SONAR_COAST, the return said; and beams given up are not taken as sea seen empty."""
+"""The sonar stopped and restarted under the in-process autopilot (issue 28's sonar loss, SAFETY-CASES
+D1 and D2 with the default parameters): declared 2 s after the last echo, the speed setpoint to 0,
+the contacts coasting with growing uncertainty and then dropped by 5 s, the return said and the speed
+given back; and beams given up are not taken as sea seen empty."""
 
 from __future__ import annotations
 
@@ -17,12 +18,6 @@ from ukwial.demo import InProcessLoop
 from .test_can_errors import _heard
 
 
-def _run_wall(loop: InProcessLoop, wall_s: float) -> None:
-    end = time.monotonic() + wall_s
-    while time.monotonic() < end:
-        loop.tick()
-
-
 def _p1(failsafe: SonarFailsafeParams, tmp_path) -> InProcessLoop:
     # Avoidance off: this is about what the vehicle knows and does when the sonar goes, not a pass.
     config = replace(AutopilotConfig(avoidance=AvoidanceParams(enabled=False)), sonar_failsafe=failsafe)
@@ -33,31 +28,39 @@ def _p1(failsafe: SonarFailsafeParams, tmp_path) -> InProcessLoop:
     return loop
 
 
-def test_a_stopped_sonar_slows_the_track_coasts_then_drops_the_contacts_and_its_return_is_said(tmp_path):
-    loop = _p1(SonarFailsafeParams(enable=2, timeout_s=1.0, coast_s=3.0), tmp_path)
+def test_a_stopped_sonar_stops_the_vehicle_on_the_track_drops_the_contacts_and_its_return_is_said(tmp_path):
+    loop = _p1(SonarFailsafeParams(), tmp_path)
     heard = _heard(loop)
     core, sonar = loop.app.core, loop.runner.sonar
     try:
         port = sonar.port
         sigma0 = core.contacts[0].sigma["distance_m"]
+        last_echo = loop.app.sonar_front.client.answered_s
         sonar.close()  # the sonar stops answering; the autopilot's requests go unanswered
-        _run_wall(loop, 1.6)
-        texts = [t for _, t in heard]
-        assert "Sonar lost: no echo 1 s, slowing to 0.3 m/s" in texts, texts
-        assert core.cruise_speed_mps == 0.3 and core.mode == Mode.AUTO
-        # Coasting: still a contact, its uncertainty growing, no miss counted for beams never answered.
+        loop.run_until(last_echo + 1.9)
+        assert not loop.app.sonar_fs.lost
+        # Coasting: still a contact, its uncertainty growing.
         assert core.contacts and core.contacts[0].sigma["distance_m"] > sigma0
-        assert all(t.misses == 0 for t in loop.app.tracker.tracks if t.confirmed)
-        _run_wall(loop, 2.0)
+        loop.run_until(last_echo + 3.0)  # "within 1 s of the timeout"
         texts = [t for _, t in heard]
-        assert texts.count("Sonar silent 3 s: contacts dropped") == 1, texts
+        assert "Sonar lost: no echo 2 s, stopping (0.0 m/s)" in texts, texts
+        assert core.cruise_speed_mps == 0.0 and core.mode == Mode.AUTO and core.contacts
+        assert all(t.misses == 0 for t in loop.app.tracker.tracks if t.confirmed)
+        loop.run_until(last_echo + 5.1)
+        texts = [t for _, t in heard]
+        assert texts.count("Sonar silent 5 s: contacts dropped") == 1, texts
         assert not loop.app.tracker.tracks and not core.contacts
+        loop.run_until(last_echo + 8.0)
+        u = loop.truth[-1]["own"]["u_mps"]
+        assert abs(core.controller.u_ref) < 0.05 and u < 0.3, (core.controller.u_ref, u)
         sonar.spec = replace(sonar.spec, port=port)
         sonar.open()
-        _run_wall(loop, 1.0)
-        assert "Sonar back" in [t for _, t in heard]
-        assert core.cruise_speed_mps == 0.3 and core.mode == Mode.AUTO and core.armed  # nothing restored
-        assert loop.app.sonar_front.client.answered_s is not None
+        # The request outstanding is asked again after its 1 s of wall time, which lockstep outruns.
+        end = time.monotonic() + 5.0
+        while "Sonar back: speed 1.0 m/s again" not in [t for _, t in heard]:
+            assert time.monotonic() < end, [t for _, t in heard]
+            loop.tick()
+        assert core.cruise_speed_mps == 1.0 and core.mode == Mode.AUTO and core.armed
     finally:
         loop.close()
 
