@@ -36,7 +36,9 @@ class SonarFailsafeParams:
 
     def validate(self) -> None:
         if self.enable not in ACTIONS:
-            raise ValueError("sonar_failsafe.enable is 0 (off), 1 (warn), 2 (slow) or 3 (hold position)")
+            raise ValueError(
+                "sonar_failsafe.enable is 0 (off), 1 (warn), 2 (stop on the track) or 3 (hold position)"
+            )
         if not 1.0 <= self.timeout_s <= 120.0:
             raise ValueError("sonar_failsafe.timeout_s is 1-120 s")
         if not self.timeout_s <= self.coast_s <= 600.0:
@@ -47,7 +49,7 @@ class SonarFailsafeParams:
 
 @dataclass
 class SonarFailsafe:
-    """The sonar's liveness on the monotonic clock, and what its loss does to the core."""
+    """The sonar's liveness on the vehicle's clock, and what its loss does to the core."""
 
     since_s: float | None = None  # the sonar's last answer (its first request, before any)
     lost: bool = False
