@@ -22,6 +22,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from autopilot import mission as missions
 from autopilot import params as parameters
 from autopilot import telemetry
+from autopilot.battery_failsafe import BatteryMonitor
 from autopilot.bus_node import BusNode
 from autopilot.config import AutopilotConfig
 from autopilot.cycle_budget import CycleBudget
@@ -58,6 +59,7 @@ CAN_STATE_TEXT = {
 AHRS_DTID = data_type_id(dronecan.uavcan.equipment.ahrs.Solution)
 ESC_STATUS_DTID = data_type_id(dronecan.uavcan.equipment.esc.Status)
 NODE_STATUS_DTID = data_type_id(dronecan.uavcan.protocol.NodeStatus)
+BATTERY_INFO_DTID = data_type_id(dronecan.uavcan.equipment.power.BatteryInfo)
 ESC_STALE_S = 1.0
 
 
@@ -103,6 +105,7 @@ class AutopilotApp(MavlinkIn):
     gcs: GcsFailsafe = field(default_factory=GcsFailsafe)
     pilot_fs: PilotFailsafe = field(default_factory=PilotFailsafe)
     sonar_fs: SonarFailsafe = field(default_factory=SonarFailsafe)
+    battery: BatteryMonitor = field(default_factory=BatteryMonitor)
     # The telemetry streams' clock: the wall's, or the simulation's when a lockstep loop runs faster.
     stream_clock: Callable[[], float] = time.monotonic
 
@@ -205,25 +208,29 @@ class AutopilotApp(MavlinkIn):
                     self.esc_status[s.esc_index] = s
             elif r.data_type_id == NODE_STATUS_DTID:
                 self.nodes_seen[r.source_node_id] = r.stamp_s
+            elif r.data_type_id == BATTERY_INFO_DTID:
+                self.battery.on_info(r.payload, self.core.last_stamp_s)
         if not ran:
             self._fuse_dvl()
             self._handle_mavlink()
             self._watchdog()
         self._check_bus()
         self.gcs.check(time.monotonic(), self.core, self.config.gcs_failsafe)
-        now_s = self.core.last_stamp_s  # the vehicle's clock, as the pilot-input failsafe's
-        if (
-            self.sonar is not None
-            and now_s is not None
-            and self.sonar_fs.check(now_s, self.sonar.answered_s, self.core, self.config.sonar_failsafe)
-        ):
-            self.sonar_front.drop_contacts()
-            self.core.contacts = []
-        if self.core.last_stamp_s is not None:
-            self.pilot_fs.check(self.core.last_stamp_s, self.core, self.config.pilot_failsafe)
+        self._check_failsafes()
         self._periodic()
         self._account_load(time.monotonic() - t_busy)
         return ran
+
+    def _check_failsafes(self) -> None:
+        """The failsafes timed on the vehicle's clock (none before its first cycle)."""
+        now_s, core, c = self.core.last_stamp_s, self.core, self.config
+        if now_s is None:
+            return
+        self.pilot_fs.check(now_s, core, c.pilot_failsafe)
+        self.battery.check(now_s, core, c.battery_failsafe)
+        sonar = self.sonar
+        if sonar is not None and self.sonar_fs.check(now_s, sonar.answered_s, core, c.sonar_failsafe):
+            self.sonar_front.drop_contacts(core)
 
     def _check_bus(self) -> None:
         """NodeStatus says how we are; a lost ESC, and each change of the CAN controller's state that
@@ -334,6 +341,7 @@ class AutopilotApp(MavlinkIn):
             armed=self.core.armed,
             control=not self._fault_active,
             sonar=None if self.sonar is None else not self.sonar_fs.lost,
+            battery=self.battery.fresh(self.core.last_stamp_s),
         )
 
     def _build(self, name: str) -> Any:

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from autopilot.avoidance.params import AvoidanceParams
+from autopilot.battery_failsafe import BatteryFailsafeParams
 from autopilot.control import ControlParams
 from autopilot.gcs_failsafe import GcsFailsafeParams
 from autopilot.guidance import GuidanceParams
@@ -277,6 +278,7 @@ class AutopilotConfig:
     gcs_failsafe: GcsFailsafeParams = field(default_factory=GcsFailsafeParams)
     pilot_failsafe: PilotFailsafeParams = field(default_factory=PilotFailsafeParams)
     sonar_failsafe: SonarFailsafeParams = field(default_factory=SonarFailsafeParams)
+    battery_failsafe: BatteryFailsafeParams = field(default_factory=BatteryFailsafeParams)
     mission: MissionSection = field(default_factory=MissionSection)
     origin: OriginSection = field(default_factory=OriginSection)
     sonar: SonarSection = field(default_factory=SonarSection)

@@ -118,6 +118,19 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec(
         "FS_SONAR_SPEED", "sonar_failsafe", "slow_speed_mps", REAL32, 0.05, 1.5, "sonar lost: speed, m/s"
     ),
+    ParamSpec(
+        "BATT_LOW_VOLT", "battery_failsafe", "low_volt", REAL32, 0, 100, "battery low below, V (0: off)"
+    ),
+    ParamSpec("BATT_LOW_TIMER", "battery_failsafe", "low_timer_s", REAL32, 0, 120, "battery low after, s"),
+    ParamSpec(
+        "BATT_FS_LOW_ACT",
+        "battery_failsafe",
+        "fs_low_act",
+        INT32,
+        0,
+        2,
+        "batt low: 0 none, 1 warn, 2 disarm",
+    ),
     ParamSpec("FS_AHRS_TIMEOUT", "can", "ahrs_timeout_s", REAL32, 0.05, 10, "no AHRS: stop thrusters, s"),
     ParamSpec(
         "NAV_DVL_TIMEOUT", "navigation", "max_dvl_age_s", REAL32, 0.1, 30, "no DVL: position unhealthy, s"

@@ -134,12 +134,12 @@ class SonarFront:
                     f"Contact {e.track_id}: {e.distance_m:.0f} m, {math.degrees(e.bearing_rad) % 360:.0f} deg"
                 )
 
-    def drop_contacts(self) -> int:
+    def drop_contacts(self, core: VehicleCore) -> int:
         """Forget every track (the sonar-loss failsafe's, after its coast): how many there were."""
         n = len(self.tracker.tracks)
         self.tracker.deleted += n
         self.tracker.tracks.clear()
-        self.contacts = []
+        self.contacts = core.contacts = []
         return n
 
     def close(self) -> None:

@@ -15,6 +15,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from autopilot.avoidance.params import AvoidanceParams
 from autopilot.avoidance.threats import inflated_m
 from autopilot.avoidance.types import Command, Phase
+from autopilot.battery_failsafe import BatteryReading
 from autopilot.mission import Origin
 from autopilot.modes import MODES, Mode
 from autopilot.vehicle import CycleOutput, VehicleCore
@@ -44,6 +45,7 @@ class Health:
     armed: bool
     control: bool = True  # False from a fault of the control cycle until a cycle runs again
     sonar: bool | None = None  # None: no sonar configured; False: the sonar-loss failsafe declared
+    battery: BatteryReading | None = None  # None: no BatteryInfo heard lately
 
 
 def failing(h: Health) -> bool:
@@ -84,6 +86,8 @@ def sys_status(h: Health, load_fraction: float) -> mavlink.MAVLink_sys_status_me
         S.MAV_SYS_STATUS_SENSOR_YAW_POSITION: h.ahrs and h.control,
         S.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL: h.ahrs and h.dvl and h.control,
     }
+    if h.battery is not None:
+        sensors[S.MAV_SYS_STATUS_SENSOR_BATTERY] = not h.battery.low
     if h.sonar is not None:
         sensors[S.MAV_SYS_STATUS_SENSOR_PROXIMITY] = (
             h.sonar
@@ -98,10 +102,12 @@ def sys_status(h: Health, load_fraction: float) -> mavlink.MAVLink_sys_status_me
     healthy |= S.MAV_SYS_STATUS_GEOFENCE
     enabled = present if h.armed else present & ~S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
     load = min(1000, round(load_fraction * 1000))
-    # No battery monitor: voltage UINT16_MAX, current and remaining -1 ("not sent"), never a made-up value.
-    return mavlink.MAVLink_sys_status_message(
-        present, enabled, healthy, load, UNKNOWN_U16, -1, -1, 0, 0, 0, 0, 0, 0
-    )
+    # No battery heard: voltage UINT16_MAX, current and remaining -1 ("not sent"), never a made-up value.
+    b = h.battery
+    mv = UNKNOWN_U16 if b is None else min(UNKNOWN_U16 - 1, round(b.voltage_v * 1000))
+    ca = -1 if b is None or b.current_a is None else max(-1, min(32767, round(b.current_a * 100)))
+    pct = -1 if b is None or b.remaining_pct is None else b.remaining_pct
+    return mavlink.MAVLink_sys_status_message(present, enabled, healthy, load, mv, ca, pct, 0, 0, 0, 0, 0, 0)
 
 
 def attitude(own: OwnShip, time_boot_ms: int) -> mavlink.MAVLink_attitude_message:

@@ -164,6 +164,10 @@ class SitlNodes:
     def broadcast_ahrs(self, solution: Any) -> None:
         self.ahrs.broadcast(solution, priority=PRIORITY_HIGH)
 
+    def broadcast_battery(self, info: Any) -> None:
+        """BatteryInfo from the AHRS node, standing in for the vehicle's power module."""
+        self.ahrs.broadcast(info, priority=PRIORITY_LOW)
+
     @property
     def esc_node_ids(self) -> list[int | None]:
         return [d.node.node_id if d.node is not None else None for d in self.devices]

@@ -22,6 +22,7 @@ from pathlib import Path
 
 from drivers.config import from_mapping, load_toml
 from drivers.errors import ConfigError
+from sitl.battery import BatterySpec
 from sitl.contacts import ContactSpec
 
 
@@ -103,6 +104,7 @@ class SensorsSpec:
     ahrs: AhrsSpec = field(default_factory=AhrsSpec)
     dvl: DvlSpec = field(default_factory=DvlSpec)
     sonar: SonarSpec = field(default_factory=SonarSpec)
+    battery: BatterySpec = field(default_factory=BatterySpec)
 
 
 @dataclass(frozen=True)

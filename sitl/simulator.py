@@ -30,6 +30,7 @@ from drivers.ahrs import AhrsSample, ahrs_solution
 from drivers.canbus import DroneCANPort, data_type_id
 from drivers.dvl import DvlDeadReckoning, DvlVelocity, dead_reckoning_report, velocity_report
 from drivers.thrusters import ESC_COUNT, ThrusterLayout
+from sitl.battery import Battery
 from sitl.can_nodes import SitlNodes
 from sitl.contacts import ContactState, contact_state
 from sitl.devices import AhrsNoise, DvlServer, EscNode
@@ -58,6 +59,7 @@ class Simulator:
     B: np.ndarray = field(init=False)
     _dr: np.ndarray = field(init=False)
     _future_stamp_sent: bool = False
+    battery: Battery | None = field(init=False)
 
     def __post_init__(self) -> None:
         s = self.scenario
@@ -81,6 +83,7 @@ class Simulator:
         )
         self.B = self.layout.matrix()
         self._dr = np.zeros(2)
+        self.battery = Battery(s.sensors.battery) if s.sensors.battery.enabled else None
 
     @property
     def dt_s(self) -> float:
@@ -113,6 +116,8 @@ class Simulator:
                 math.sin(psi) * self.x[3] + math.cos(psi) * self.x[4],
             ]
         )
+        if self.battery is not None:
+            self.battery.step(self.x[6:10], self.dt_s)
         self.t_s += self.dt_s
 
     def ahrs(self) -> AhrsSample:
@@ -240,6 +245,8 @@ class SitlRunner:
         if self.truth_log is not None and self._every(sim.scenario.sim.truth_rate_hz):
             self.truth_log.write(strict_json.dumps(sim.truth()) + "\n")
             self.truth_log.flush()  # readers (tests, plots) follow the log live
+        if sim.battery is not None and self._every(sim.battery.spec.rate_hz):
+            self.nodes.broadcast_battery(sim.battery.info())
         if self.sonar is not None:
             self.sonar.serve(sim.t_s, sim.x[0:3].copy(), sim.contacts())
         # The AHRS frame goes last: in lockstep it is the autopilot's cue to compute this tick's command.
