@@ -120,7 +120,9 @@ def test_mavproxy_ground_station(stack_factory, tmp_path):
         say("arm throttle", 3)
         say("mode AUTO", 3)
         say("status HEARTBEAT", 1)
-        stack.wait_sim_time(stack.sim_time() + 60.0, 120)
+        # 60 s simulated; lockstep under UML has run at x0.4 beside MAVProxy, so the wall bound is
+        # only for a stalled simulation (it failed at 120 s, turn point 2 reached 4 s before it).
+        stack.wait_sim_time(stack.sim_time() + 60.0, 600)
     finally:
         proc.terminate()
         try:
