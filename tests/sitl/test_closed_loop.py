@@ -111,8 +111,21 @@ def test_command_rate_and_esc_timeout_when_the_autopilot_dies(stack_factory):
     assert any(abs(f) > 20.0 for sample in before for f in sample)  # they were working before
 
 
+def _stream(stack, gcs, setpoint, sim_s: float) -> None:
+    """``setpoint`` every 0.25 s of simulated time for ``sim_s`` of it, as a companion would send it."""
+    end = stack.sim_time() + sim_s
+    deadline = time.monotonic() + 20 * sim_s  # a stalled simulation, not a slow one
+    while (now := stack.sim_time()) < end:
+        assert time.monotonic() < deadline, f"simulation stalled at {now:.1f} s"
+        gcs.send(setpoint)
+        stack.wait_sim_time(min(end, now + 0.25), 60)
+
+
 def test_guided_heading_step_then_yaw_rate_then_timeout_hold(stack_factory):
-    stack = stack_factory(lockstep=False)
+    # Lockstep: on the realtime clock a starved guest delayed the plant behind the commands by
+    # 0.3-0.5 s, and the yaw-rate loop (4 rad/s) oscillated; that delay was the SITL's, not the
+    # vehicle's. The realtime properties (command rate, ESC timeout) are the test above's.
+    stack = stack_factory(lockstep=True)
     gcs = stack.start()
     stack.wait_sim_time(3.0, 60)
     arm_and_mode(gcs, Mode.GUIDED)
@@ -121,10 +134,7 @@ def test_guided_heading_step_then_yaw_rate_then_timeout_hold(stack_factory):
     t_step = stack.sim_time()
     start_heading = math.degrees(stack.truth()[-1]["own"]["heading_rad"])
     target = start_heading + 30.0
-    deadline = time.monotonic() + 20.0
-    while time.monotonic() < deadline:
-        gcs.send(velocity_setpoint(surge_mps=0.5, heading_rad=math.radians(target)))
-        time.sleep(0.25)
+    _stream(stack, gcs, velocity_setpoint(surge_mps=0.5, heading_rad=math.radians(target)), 20.0)
     truth = [s for s in stack.truth() if s["t_s"] >= t_step - 1.0]
     r = step_response(
         [s["t_s"] for s in truth],
@@ -143,15 +153,12 @@ def test_guided_heading_step_then_yaw_rate_then_timeout_hold(stack_factory):
 
     # 2. A yaw-rate setpoint of 5 deg/s.
     t0 = stack.sim_time()
-    deadline = time.monotonic() + 15.0
-    while time.monotonic() < deadline:
-        gcs.send(velocity_setpoint(surge_mps=0.5, yaw_rate_radps=math.radians(5.0)))
-        time.sleep(0.25)
+    _stream(stack, gcs, velocity_setpoint(surge_mps=0.5, yaw_rate_radps=math.radians(5.0)), 15.0)
     t_last = stack.sim_time()
 
     # 3. Setpoints stop: after ArduSub's 3 s velocity timeout the vehicle holds position and heading.
-    gcs.wait_for("STATUSTEXT", 10, lambda m: "timeout" in m.text)
-    stack.wait_sim_time(t_last + 14.0, 60)
+    stack.wait_for("STATUSTEXT", 10, lambda m: "timeout" in m.text)
+    stack.wait_sim_time(t_last + 14.0, 120)
     truth = stack.truth()
     rate = [math.degrees(s["own"]["r_radps"]) for s in truth if t0 + 8 <= s["t_s"] <= t_last]
     mean_rate = sum(rate) / len(rate)
