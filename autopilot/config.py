@@ -13,12 +13,14 @@ from autopilot.control import ControlParams
 from autopilot.gcs_failsafe import GcsFailsafeParams
 from autopilot.guidance import GuidanceParams
 from autopilot.link_policy import Commanders, parse_component
+from autopilot.params import PARAMS, ParamError, check, get
 from autopilot.pilot_failsafe import PilotFailsafeParams
 from autopilot.sonar_failsafe import SonarFailsafeParams
 from autopilot.sonar_schedule import SCHEDULES, SweepSchedule, schedule
 from autopilot.sonar_steering import DEFAULT_STEERING, STEERING
 from autopilot.vehicle import CoreParams, FailsafeParams
 from drivers.config import CanSpec, from_mapping, load_toml, parse_host_port
+from drivers.errors import ConfigError
 from drivers.ping360 import SonarProfile
 from estimation.navigation import NavigationParams
 from estimation.params import TrackerParams
@@ -291,6 +293,14 @@ class AutopilotConfig:
     def load(cls, path: str | Path) -> AutopilotConfig:
         return from_mapping(cls, load_toml(path), str(path))
 
+    def validate(self) -> None:
+        """Every value a parameter names within that parameter's range, as PARAM_SET would check it."""
+        for spec in PARAMS:
+            try:
+                check(spec, get(self, spec))
+            except ParamError as err:
+                raise ValueError(f"{spec.section}.{spec.key}: {err}") from None
+
     def core_params(self) -> CoreParams:
         return CoreParams(
             system_id=self.vehicle.system_id,
@@ -300,3 +310,16 @@ class AutopilotConfig:
             failsafe=self.failsafe,
             avoidance=self.avoidance,
         )
+
+
+def validated(config: AutopilotConfig, where: str) -> AutopilotConfig:
+    """``config`` after overrides, with the checks its file met run again (a section's, then the ranges)."""
+    try:
+        for f in dataclasses.fields(config):
+            section_check = getattr(getattr(config, f.name), "validate", None)
+            if section_check is not None:
+                section_check()
+        config.validate()
+    except ValueError as err:
+        raise ConfigError(f"{where}: {err}") from err
+    return config

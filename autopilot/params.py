@@ -115,9 +115,7 @@ PARAMS: tuple[ParamSpec, ...] = (
     ),
     ParamSpec("FS_SONAR_TIMEOUT", "sonar_failsafe", "timeout_s", REAL32, 1, 120, "no sonar echo timeout, s"),
     ParamSpec("FS_SONAR_COAST", "sonar_failsafe", "coast_s", REAL32, 1, 600, "no echo: contacts dropped, s"),
-    ParamSpec(
-        "FS_SONAR_SPEED", "sonar_failsafe", "slow_speed_mps", REAL32, 0.05, 1.5, "sonar lost: speed, m/s"
-    ),
+    ParamSpec("FS_SONAR_SPEED", "sonar_failsafe", "slow_speed_mps", REAL32, 0, 1.5, "sonar lost: speed, m/s"),
     ParamSpec(
         "BATT_LOW_VOLT", "battery_failsafe", "low_volt", REAL32, 0, 100, "battery low below, V (0: off)"
     ),
@@ -201,9 +199,13 @@ def with_value(config: Any, spec: ParamSpec, value: float) -> Any:
         check_section = getattr(new_section, "validate", None)
         if check_section is not None:
             check_section()
+        new_config = dataclasses.replace(config, **{spec.section: new_section})
+        check_config = getattr(new_config, "validate", None)
+        if check_config is not None:
+            check_config()  # the checks a config file meets, so the two paths cannot disagree
     except (ValueError, TypeError) as err:
         raise ParamError(f"{spec.name}: {err}") from err
-    return dataclasses.replace(config, **{spec.section: new_section})
+    return new_config
 
 
 def load_overrides(path: Path) -> dict[str, float]:

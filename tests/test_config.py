@@ -4,6 +4,7 @@ from pathlib import Path
 
 import pytest
 
+from autopilot import params
 from autopilot.config import AutopilotConfig
 from drivers.errors import ConfigError
 from sitl.model import VehicleModel
@@ -65,3 +66,54 @@ def test_sonar_scan_overrides(tmp_path):
     assert prof.sample_m == pytest.approx(0.05, abs=1e-3)  # 30 m over 600 samples
     with pytest.raises(ConfigError, match="samples"):
         AutopilotConfig.load(write(tmp_path, "[sonar]\nsamples = 5000\n"))
+
+
+def _toml_value(value: float, spec) -> str:
+    return str(int(value)) if spec.kind == params.INT32 else repr(float(value))
+
+
+def _ranged(spec) -> bool:
+    """A number with a range (a choice is an index, a boolean key's range is its type)."""
+    current = getattr(getattr(AutopilotConfig(), spec.section), spec.key)
+    return not spec.choices and not isinstance(current, bool)
+
+
+@pytest.mark.parametrize("spec", [s for s in params.PARAMS if _ranged(s)], ids=lambda s: s.name)
+def test_config_file_and_param_set_agree_on_every_parameter(tmp_path, spec):
+    """The file's checks and PARAM_SET's are one: beyond a parameter's range both refuse, within it
+    both give the same configuration."""
+    base = AutopilotConfig()
+    step = 1 if spec.kind == params.INT32 else max(1e-3, 0.01 * (spec.maximum - spec.minimum))
+    for bad in (spec.maximum + step, spec.minimum - step):
+        with pytest.raises(params.ParamError):
+            params.with_value(base, spec, bad)
+        path = write(tmp_path, f"[{spec.section}]\n{spec.key} = {_toml_value(bad, spec)}\n")
+        with pytest.raises(ConfigError, match=spec.section):
+            AutopilotConfig.load(path)
+    for good in (spec.minimum, spec.maximum):
+        try:
+            by_param = params.with_value(base, spec, good)
+        except params.ParamError:
+            by_param = None  # refused by a section's cross-check (e.g. hold speed above max speed)
+        path = write(tmp_path, f"[{spec.section}]\n{spec.key} = {_toml_value(good, spec)}\n")
+        if by_param is None:
+            with pytest.raises(ConfigError):
+                AutopilotConfig.load(path)
+        else:
+            assert AutopilotConfig.load(path) == by_param
+
+
+def test_defaults_are_within_every_parameter_range():
+    base = AutopilotConfig()
+    for spec in params.PARAMS:
+        params.check(spec, params.get(base, spec))
+
+
+def test_command_line_overrides_meet_the_file_checks():
+    from ukwial.runtime import with_overrides
+
+    far = AutopilotConfig().mission.max_distance_m + 1.0
+    with pytest.raises(ConfigError, match=r"command line: mission\.track point"):
+        with_overrides(AutopilotConfig(), track=[(far, 0.0)])
+    with pytest.raises(ConfigError, match="command line"):
+        with_overrides(AutopilotConfig(), mavlink=["udpin:127.0.0.1:14550"], forward=["udpin:127.0.0.1:1"])

@@ -109,15 +109,14 @@ def _cmd_autopilot(args: argparse.Namespace) -> int:
 
 
 def _cmd_companion(args: argparse.Namespace) -> int:
-    from autopilot.config import AutopilotConfig
+    from autopilot.config import AutopilotConfig, validated
     from ukwial.runtime import build_companion, with_overrides
 
     config = with_overrides(AutopilotConfig.load(args.config), sonar=args.sonar)
     companion = dataclasses.replace(
         config.companion, fc=args.fc or config.companion.fc, gcs=args.gcs or config.companion.gcs
     )
-    companion.validate()
-    config = dataclasses.replace(config, companion=companion)
+    config = validated(dataclasses.replace(config, companion=companion), "command line")
     state = Path(args.state_dir) if args.state_dir else None
     app = build_companion(config, state_dir=state)
     stop = _StopFlag()

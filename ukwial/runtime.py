@@ -10,7 +10,7 @@ import numpy as np
 
 from autopilot.app import AutopilotApp
 from autopilot.companion.app import CompanionApp
-from autopilot.config import AutopilotConfig
+from autopilot.config import AutopilotConfig, validated
 from autopilot.link import Router
 from drivers.canbus import DroneCANPort, open_bus
 from drivers.config import CanSpec, parse_host_port
@@ -149,4 +149,4 @@ def with_overrides(
         config = dataclasses.replace(config, sonar=dataclasses.replace(config.sonar, address=sonar))
     if track is not None:
         config = dataclasses.replace(config, mission=dataclasses.replace(config.mission, track=track))
-    return config
+    return validated(config, "command line")
