@@ -40,7 +40,7 @@ from drivers.canbus import PRIORITY_HIGH, DroneCANPort, data_type_id
 from drivers.dvl import DvlClient, DvlVelocity
 from drivers.ping360 import Ping360Client
 from drivers.sd_notify import ServiceNotifier
-from drivers.thrusters import ESC_COUNT, EscStatusSample, esc_status_from_dronecan, raw_command
+from drivers.thrusters import ESC_COUNT, EscStatusSample, raw_command
 from drivers.tlog import JsonLinesWriter
 from estimation.contacts import ContactEstimate
 from estimation.navigation import Navigator
@@ -198,14 +198,8 @@ class AutopilotApp(MavlinkIn):
                 if (late := self.budget.record(time.perf_counter() - c0)) is not None:
                     self.core.announce(late, mavlink.MAV_SEVERITY_WARNING)
             elif r.data_type_id == ESC_STATUS_DTID:
-                s = esc_status_from_dronecan(r.payload, time.monotonic())
-                found = self.bus.escs.found.get(r.source_node_id)
-                if not 0 <= s.esc_index < ESC_COUNT:
-                    self._reject("esc_index")
-                elif found is None or found.esc_index != s.esc_index:
-                    self._reject("esc_status_not_from_that_esc")  # another node's word for an ESC
-                else:
-                    self.esc_status[s.esc_index] = s
+                if (refused := self.bus.esc_status(r, self.esc_status)) is not None:
+                    self._reject(refused)
             elif r.data_type_id == NODE_STATUS_DTID:
                 self.nodes_seen[r.source_node_id] = r.stamp_s
             elif r.data_type_id == BATTERY_INFO_DTID:

@@ -25,11 +25,13 @@ from drivers.canbus import (
     MODE_INITIALIZATION,
     MODE_OPERATIONAL,
     DroneCANPort,
+    Received,
     node_info,
 )
 from drivers.esc_nodes import EscDirectory
 from drivers.node_services import serve_restart, stable_unique_id
 from drivers.storage import durable_write
+from drivers.thrusters import ESC_COUNT, EscStatusError, EscStatusSample, esc_status_from_dronecan
 
 log = logging.getLogger(__name__)
 
@@ -88,6 +90,21 @@ class BusNode:
             lo, hi = self.config.allocation_range
             self.allocator = CentralizedServer(node, self.monitor, table, (lo, hi))
         node._send_node_status()  # announce at start, not a second later
+
+    def esc_status(self, received: Received, into: dict[int, EscStatusSample]) -> str | None:
+        """An ``esc.Status`` kept as its ESC's telemetry; else why not: one that is not a number, or
+        not from the node that ESC index was found on (another node's word for it)."""
+        try:
+            s = esc_status_from_dronecan(received.payload, time.monotonic())
+        except EscStatusError:
+            return "esc_status_invalid"
+        found = self.escs.found.get(received.source_node_id)
+        if not 0 <= s.esc_index < ESC_COUNT:
+            return "esc_index"
+        if found is None or found.esc_index != s.esc_index:
+            return "esc_status_not_from_that_esc"
+        into[s.esc_index] = s
+        return None
 
     def check(self) -> list[str]:
         """What stops the layout being driven now (empty: all six ESCs in place)."""

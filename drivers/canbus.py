@@ -189,6 +189,10 @@ class CanNode(Node):  # type: ignore[misc]
         self.dropped = driver.dropped
 
     def _recv_frame(self, raw_frame: CANFrame) -> None:
+        if raw_frame.id & 0x80 and not (raw_frame.id & 0x7F and raw_frame.id >> 8 & 0x7F):
+            # A service needs both ends named: dronecan would answer node 0 and fail an assertion.
+            self.dropped["anonymous_service"] += 1
+            return
         frame = Frame(raw_frame.id, raw_frame.data, raw_frame.ts_monotonic, raw_frame.ts_real)
         open_transfers = self._transfer_manager.active_transfers
         key = frame.transfer_key
@@ -222,7 +226,12 @@ class CanNode(Node):  # type: ignore[misc]
             inner = handler
 
             def handler(event: Any, **kw: Any) -> Any:
-                return None if event.transfer.request_not_response else inner(event, **kw)
+                if event.transfer.request_not_response:
+                    return None
+                if not _names_decode(event.response):
+                    self.dropped["bad_node_name"] += 1  # NodeMonitor decodes it, and would raise
+                    return None
+                return inner(event, **kw)
 
         return super().add_handler(dronecan_type, handler, **kwargs)
 
@@ -242,6 +251,18 @@ class CanNode(Node):  # type: ignore[misc]
         )
         for frame in transfer.to_frames():
             self._can_driver.send(frame.message_id, frame.bytes, extended=True)
+
+
+def _names_decode(response: Any) -> bool:
+    """A response's ``name`` (GetNodeInfo's, param GetSet's) is UTF-8, as DSDL's string arrays are."""
+    name = getattr(response, "name", None)
+    if name is None or not hasattr(name, "decode"):
+        return True
+    try:
+        name.decode()
+    except UnicodeDecodeError:
+        return False
+    return True
 
 
 def node_info(

@@ -101,15 +101,23 @@ class EscStatusSample:
     power_rating_pct: int
 
 
+class EscStatusError(ValueError):
+    """An ``esc.Status`` whose voltage, current or temperature is not a finite number (its float16
+    fields can carry NaN and the infinities), or whose voltage or temperature is negative."""
+
+
 def esc_status_from_dronecan(payload: object, stamp_s: float) -> EscStatusSample:
     p = payload
+    volts, amps, kelvin = float(p.voltage), float(p.current), float(p.temperature)  # type: ignore[attr-defined]
+    if not all(math.isfinite(v) for v in (volts, amps, kelvin)) or volts < 0 or kelvin < 0:
+        raise EscStatusError(f"esc.Status {volts} V, {amps} A, {kelvin} K")
     return EscStatusSample(
         stamp_s=stamp_s,
         esc_index=int(p.esc_index),  # type: ignore[attr-defined]
         rpm=int(p.rpm),  # type: ignore[attr-defined]
-        voltage_v=float(p.voltage),  # type: ignore[attr-defined]
-        current_a=float(p.current),  # type: ignore[attr-defined]
-        temperature_k=float(p.temperature),  # type: ignore[attr-defined]
+        voltage_v=volts,
+        current_a=amps,
+        temperature_k=kelvin,
         error_count=int(p.error_count),  # type: ignore[attr-defined]
         power_rating_pct=int(p.power_rating_pct),  # type: ignore[attr-defined]
     )

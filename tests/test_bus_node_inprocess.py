@@ -3,6 +3,7 @@ node seen by dronecan's NodeMonitor with its info, health that follows an ESC go
 ids from the autopilot's allocator (the same after a restart), and arming refused for a wrong index."""
 
 import dataclasses
+import math
 import time
 
 import can
@@ -182,4 +183,32 @@ def test_esc_status_counts_only_from_the_esc_found_at_that_index():
         assert loop.app._health().escs  # the real ESCs go on reporting
     finally:
         impostor.close()
+        loop.close()
+
+
+def test_esc_status_that_is_not_a_number_is_counted_and_telemetry_goes_on():
+    """Found by the fuzz campaign: one esc.Status with a NaN voltage (float16 carries it) from the
+    ESC's own node was kept, and every ESC_TELEMETRY message after it raised, so each pass of the
+    loop was a control fault that disarmed the vehicle."""
+    loop = InProcessLoop(scenario(), AutopilotConfig())
+    try:
+        loop.run_until(2.0)
+        node_of = {f.esc_index: nid for nid, f in loop.app.bus.escs.found.items()}
+        esc0 = DroneCANPort(can.Bus(interface="virtual", channel=loop.channel), node_of[0])
+        import dronecan
+
+        for volts in (math.nan, -5.0):
+            status = dronecan.uavcan.equipment.esc.Status(
+                error_count=0, voltage=volts, current=1.0, temperature=300.0, rpm=100,
+                power_rating_pct=10, esc_index=0,
+            )  # fmt: skip
+            esc0.broadcast(status)
+            loop.app.spin_once(timeout_s=0.0)
+        esc0.close()
+        assert loop.app.rejected["esc_status_invalid"] == 2
+        assert math.isfinite(loop.app.esc_status[0].voltage_v) and loop.app.esc_status[0].voltage_v >= 0
+        loop.app._build("ESC_TELEMETRY_1_TO_4")
+        loop.run_until(3.0)
+        assert not loop.app.faults
+    finally:
         loop.close()

@@ -238,3 +238,43 @@ def test_a_node_with_a_monitor_answers_node_info_without_a_handler_error(channel
         monitor.close()
         node.close()
         tool.close()
+
+
+def test_a_service_request_from_node_0_is_dropped_not_answered(channel, caplog):
+    """Found by the fuzz campaign: dronecan answered a GetNodeInfo request from the anonymous node 0
+    and failed its own assertion (``1 <= dest_node_id``), logged as a handler error each time."""
+    node = DroneCANPort(bus(channel), 10, node_info("io.ukwial.test.autopilot", stable_unique_id("ap")))
+    tx = bus(channel)
+    try:
+        request = dronecan.transport.Transfer(
+            payload=dronecan.uavcan.protocol.GetNodeInfo.Request(),
+            source_node_id=0,
+            dest_node_id=10,
+            service_not_message=True,
+            request_not_response=True,
+        )
+        can_id = 16 << 24 | request.data_type_id << 16 | 1 << 15 | 10 << 8 | 0x80  # source 0
+        tx.send(can.Message(arbitration_id=can_id, data=bytes([0xC0]), is_extended_id=True))
+        pump([node], lambda: node.dropped["anonymous_service"] == 1)
+        assert not [r for r in caplog.records if r.levelname == "ERROR"], caplog.text
+    finally:
+        node.close()
+        tx.shutdown()
+
+
+def test_a_node_name_that_is_not_utf8_is_counted_not_a_monitor_error(channel, caplog):
+    """Found by the fuzz campaign: NodeMonitor decodes a GetNodeInfo response's name and raised on
+    bytes that are not UTF-8; the screen drops such a response before the monitor sees it."""
+    node = DroneCANPort(bus(channel), 10, node_info("io.ukwial.test.autopilot", stable_unique_id("ap")))
+    monitor = NodeMonitor(node.node)
+    liar = DroneCANPort(bus(channel), 42)
+    info = node_info("ok", stable_unique_id("liar"))
+    info.name = b"\xff\xfe not utf-8"
+    try:
+        liar.node.respond(info, 55, 0, 16)  # an answer to node 55: the monitor sniffs it
+        pump([node, liar], lambda: node.dropped["bad_node_name"] >= 1)
+        assert not [r for r in caplog.records if r.levelname == "ERROR"], caplog.text
+    finally:
+        monitor.close()
+        liar.close()
+        node.close()
