@@ -242,6 +242,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
         run_cycle_bench(Path(args.out))
         return 0
+    if args.what == "fuzz":
+        from ukwial.lab.fuzz import run_fuzz
+
+        result = run_fuzz(Path(args.out), frames=args.frames, seed=args.seed)
+        print(f"fuzz: {result['uncaught']} uncaught, {result['violations']} violations, {result['wall_s']} s")
+        return 0 if result["uncaught"] == 0 and result["violations"] == 0 else 1
     if args.what == "mavlink":
         from ukwial.lab.bench import run_mavlink_bench, run_mavlink_bench_signing
 
@@ -369,13 +375,15 @@ def parser() -> argparse.ArgumentParser:
             "cycle",
             "schedule",
             "reads",
+            "fuzz",
         ],
     )
     b.add_argument("--seeds", type=int, default=20, help="avoidance: tracker-in-the-loop runs per encounter")
     b.add_argument("--workers", type=int, default=2, help="avoidance: worker processes")
     b.add_argument("--updates", type=int, default=1_000_000, help="covariance: random filter updates")
     b.add_argument("--runs", type=int, default=100, help="tracking: Monte Carlo runs")
-    b.add_argument("--seed", type=int, default=1, help="tracking: first seed")
+    b.add_argument("--seed", type=int, default=1, help="tracking: first seed; fuzz: the seed")
+    b.add_argument("--frames", type=int, default=1_000_000, help="fuzz: MAVLink frames, and as many CAN")
     b.add_argument("--out", required=True)
     b.add_argument("--can", help="socketcan:vcan0 to measure over vcan0 (default: in-process virtual bus)")
     b.add_argument("--duration", type=float, default=120.0, help="loop: simulated seconds per measurement")
