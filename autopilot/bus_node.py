@@ -12,7 +12,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from dronecan.app.dynamic_node_id import CentralizedServer
 from dronecan.app.node_monitor import NodeMonitor
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -28,6 +27,7 @@ from drivers.canbus import (
     Received,
     node_info,
 )
+from drivers.dna import AllocationServer
 from drivers.esc_nodes import EscDirectory
 from drivers.node_services import serve_restart, stable_unique_id
 from drivers.storage import durable_write
@@ -65,7 +65,7 @@ class BusNode:
     state_dir: Path | None
     monitor: NodeMonitor = field(init=False)
     escs: EscDirectory = field(init=False)
-    allocator: CentralizedServer | None = field(init=False, default=None)
+    allocator: AllocationServer | None = field(init=False, default=None)
     problems: list[str] = field(default_factory=list)
     restarts: int = 0
     _started_s: float = field(default_factory=time.monotonic)
@@ -88,7 +88,7 @@ class BusNode:
         if self.config.allocator:
             table = str(self.state_dir / "dna.sqlite") if self.state_dir is not None else None
             lo, hi = self.config.allocation_range
-            self.allocator = CentralizedServer(node, self.monitor, table, (lo, hi))
+            self.allocator = AllocationServer(node, self.monitor, table, (lo, hi), self.port.dropped)
         node._send_node_status()  # announce at start, not a second later
 
     def esc_status(self, received: Received, into: dict[int, EscStatusSample]) -> str | None:

@@ -193,6 +193,10 @@ class CanNode(Node):  # type: ignore[misc]
             # A service needs both ends named: dronecan would answer node 0 and fail an assertion.
             self.dropped["anonymous_service"] += 1
             return
+        if not raw_frame.id & 0xFF and raw_frame.data and raw_frame.data[-1] & 0xC0 != 0xC0:
+            # Anonymous transfers are single-frame: several frames from "node 0" cannot be told apart.
+            self.dropped["anonymous_multiframe"] += 1
+            return
         frame = Frame(raw_frame.id, raw_frame.data, raw_frame.ts_monotonic, raw_frame.ts_real)
         open_transfers = self._transfer_manager.active_transfers
         key = frame.transfer_key

@@ -8,11 +8,15 @@ allocatee, so this is that, as a pure state machine fed with the allocator's mes
 
 from __future__ import annotations
 
+import logging
 import random
 from dataclasses import dataclass, field
 from typing import Any
 
 import dronecan
+from dronecan.app.dynamic_node_id import CentralizedServer
+
+log = logging.getLogger(__name__)
 
 Allocation = dronecan.uavcan.protocol.dynamic_node_id.Allocation
 _A = Allocation()
@@ -74,3 +78,27 @@ class Allocatee:
             return None
         self._confirmed = len(echoed)
         return self._request(now_s)
+
+
+class AllocationServer(CentralizedServer):  # type: ignore[misc]
+    """dronecan's allocator behind a screen for what its handler does not check (its "TODO: request
+    validation"): an anonymous request of more than 6 bytes of unique id (the DSDL's limit; decoded
+    with tail-array optimisation it can carry more than the array's 16, and the echo then raised),
+    and requests from nodes with an id, which it logs as a warning each; both counted in ``dropped``."""
+
+    def __init__(self, node: Any, monitor: Any, table: str | None, id_range: tuple[int, int], dropped: Any):
+        self.dropped = dropped
+        self._said_other_allocator = False
+        super().__init__(node, monitor, table, id_range)
+
+    def _on_allocation_message(self, e: Any) -> None:
+        if e.transfer.source_node_id != 0:
+            self.dropped["allocation_from_a_node"] += 1  # another allocator: a configuration error
+            if not self._said_other_allocator:
+                self._said_other_allocator = True
+                log.warning("another DNA allocator on the bus: node %d", e.transfer.source_node_id)
+            return
+        if len(e.message.unique_id) > PART_BYTES:
+            self.dropped["allocation_overlong"] += 1
+            return
+        super()._on_allocation_message(e)

@@ -278,3 +278,48 @@ def test_a_node_name_that_is_not_utf8_is_counted_not_a_monitor_error(channel, ca
         monitor.close()
         liar.close()
         node.close()
+
+
+def test_an_anonymous_transfer_of_several_frames_is_dropped(channel):
+    """Found by the coverage-guided fuzz job: anonymous transfers are single-frame in DroneCAN, but
+    dronecan reassembled a multi-frame one, and the allocator echoed its 17-byte unique id and raised."""
+    node = DroneCANPort(bus(channel), 10)
+    tx = bus(channel)
+    try:
+        can_id = 16 << 24 | 1 << 8  # Allocation (1), anonymous
+        tx.send(can.Message(arbitration_id=can_id, data=bytes([0x64, 0xA3, 1, 2, 3, 4, 5, 0x80])))
+        tx.send(can.Message(arbitration_id=can_id, data=bytes([6, 7, 8, 0x60])))
+        pump([node], lambda: node.dropped["anonymous_multiframe"] == 2)
+        single = bytes([0x01, 1, 2, 3, 4, 5, 0xC0])  # a first-stage request, one frame: passes
+        tx.send(can.Message(arbitration_id=can_id, data=single))
+        pump([node], lambda: node.dropped.total() == 2 or bool(node.poll()))
+        assert node.dropped["anonymous_multiframe"] == 2
+    finally:
+        node.close()
+        tx.shutdown()
+
+
+def test_the_allocator_drops_overlong_requests_and_other_allocators(channel, caplog):
+    from types import SimpleNamespace
+
+    from drivers.dna import AllocationServer
+
+    node = DroneCANPort(bus(channel), 10, node_info("io.ukwial.test.autopilot", stable_unique_id("ap")))
+    monitor = NodeMonitor(node.node)
+    server = AllocationServer(node.node, monitor, None, (20, 125), node.dropped)
+    try:
+        overlong = Allocation(first_part_of_unique_id=True, unique_id=list(range(7)))
+        server._on_allocation_message(
+            SimpleNamespace(transfer=SimpleNamespace(source_node_id=0), message=overlong)
+        )
+        assert node.dropped["allocation_overlong"] == 1
+        request = Allocation(first_part_of_unique_id=True, unique_id=list(range(6)))
+        for _ in range(3):
+            event = SimpleNamespace(transfer=SimpleNamespace(source_node_id=55), message=request)
+            server._on_allocation_message(event)
+        assert node.dropped["allocation_from_a_node"] == 3
+        assert len([r for r in caplog.records if "another DNA allocator" in r.getMessage()]) == 1
+    finally:
+        server.close()
+        monitor.close()
+        node.close()
