@@ -46,6 +46,7 @@ class InProcessLoop:
     forward: list[str] = field(default_factory=list)  # those of them that forward
     state_dir: Path | None = None  # persistent state; a temporary directory when None
     find_escs: bool = True  # wait (on the wall clock, the simulation held) for the ESC nodes
+    record: bool = True  # keep truth, cycles and estimates (a soak keeps none: memory is what it measures)
     runner: SitlRunner = field(init=False)
     app: AutopilotApp = field(init=False)
     truth: list[dict[str, Any]] = field(default_factory=list)
@@ -74,7 +75,7 @@ class InProcessLoop:
         self.state = tempfile.TemporaryDirectory(prefix="ukwial-demo-")
         state = self.state_dir or Path(self.state.name)
         self.app = build_autopilot(cfg, can, state_dir=state, track_forced=bool(self.scenario.track.points))
-        self.app.on_cycle = self._record
+        self.app.on_cycle = self._record if self.record else None
         if self.find_escs:
             self.wait_for_escs()
 
@@ -88,7 +89,10 @@ class InProcessLoop:
         r.publish()
         self.app.spin_once(timeout_s=0.0)
         r.absorb_commands(0.0)
-        if r.ticks % max(1, round(r.sim.scenario.sim.tick_hz / r.sim.scenario.sim.truth_rate_hz)) == 0:
+        if (
+            self.record
+            and r.ticks % max(1, round(r.sim.scenario.sim.tick_hz / r.sim.scenario.sim.truth_rate_hz)) == 0
+        ):
             self.truth.append(r.sim.truth())
         r.sim.advance()
         r.ticks += 1

@@ -103,118 +103,144 @@ class _Errors(logging.Handler):
         self.records.append(f"{record.name}: {record.getMessage()}{where}")
 
 
+class FuzzSession:
+    """The vehicle under fuzz: the SITL and the autopilot in one process, armed in AUTO on a box,
+    a ground station socket on 127.0.0.1 and a node on the CAN bus to send from. ``feed`` delivers
+    one batch of frames, runs one simulation tick, and returns what went wrong in it."""
+
+    def __init__(
+        self, seed: int = 1, rearm_every: int = 50, scenario: Scenario | None = None, record: bool = True
+    ) -> None:
+        self.config = config = AutopilotConfig()
+        if scenario is None:
+            scenario = Scenario(
+                name="fuzz", track=TrackSpec(points=TRACK), sim=SimSpec(duration_s=1e6, seed=seed)
+            )
+        self.port = _free_udp_port()
+        self.loop = InProcessLoop(scenario, config, mavlink=[f"udpin:127.0.0.1:{self.port}"], record=record)
+        self.errors = _Errors()
+        logging.getLogger().addHandler(self.errors)
+        self.gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.gcs.bind(("127.0.0.1", 0))
+        self.gcs.setblocking(False)
+        self.injector = can.Bus(interface="virtual", channel=self.loop.channel)
+        self.nodes = (
+            config.vehicle.node_id,
+            config.can.ahrs_node_id,
+            *range(ESC_NODE_ID_BASE, ESC_NODE_ID_BASE + 6),
+        )
+        self.codec = make_codec(0, 0)
+        self.counts: Counter[str] = Counter()
+        self.rearm_every = rearm_every  # ticks: a vehicle a frame disarmed is armed in AUTO again
+        self.ticks = 0
+        self.loop.start_auto()
+
+    def feed(self, batch_mav: list[bytes], batch_can: list[can.Message]) -> list[tuple[str, str]]:
+        """(kind, what) for each failure of this tick: "uncaught" or "violation"."""
+        for datagram in _datagrams(batch_mav):
+            self.gcs.sendto(datagram, ("127.0.0.1", self.port))
+        for msg in batch_can:
+            self.injector.send(msg)
+        out = self._tick()
+        _drain(self.gcs, self.codec, self.counts)
+        while self.injector.recv(0.0) is not None:
+            pass  # a virtual bus queues every frame of the channel for each of its buses
+        self.ticks += 1
+        if self.ticks % self.rearm_every == 0 and not self.loop.app.core.armed:
+            for msg in arm_then_auto(self.config.vehicle.system_id):
+                self.loop.send(msg)  # as a ground station would, refused or not
+            self.counts["rearmed"] += self.loop.app.core.armed
+        return out
+
+    def _tick(self) -> list[tuple[str, str]]:
+        app, out = self.loop.app, []
+        before_faults = sum(app.faults.values())
+        try:
+            self.loop.tick()
+        except Exception as err:  # the finding itself: reported, and the session goes on
+            tb = err.__traceback__
+            while tb is not None and tb.tb_next is not None:
+                tb = tb.tb_next
+            place = f" at {tb.tb_frame.f_code.co_filename}:{tb.tb_lineno}" if tb is not None else ""
+            out.append(("uncaught", f"{type(err).__name__}: {err}{place}"))
+        caught = [k for k in app.rejected if k.startswith("failed_")]
+        if caught:
+            out.append(("uncaught", f"handler raised: {caught}"))
+            for k in caught:
+                self.counts[f"handler_{k}"] += app.rejected.pop(k)
+        if sum(app.faults.values()) != before_faults:
+            out.append(("uncaught", f"control fault: {dict(app.faults)}"))
+        if self.errors.records:
+            out.append(("uncaught", "; ".join(self.errors.records[:3])))
+            self.errors.records.clear()
+        if bad := violations(app):
+            out.append(("violation", "; ".join(bad)))
+        return out
+
+    def tally(self) -> dict[str, int]:
+        app = self.loop.app
+        ep = app.router.endpoints[0]
+        return {
+            **self.counts,
+            "mavlink_received": ep.received,
+            **{f"mavlink_dropped_{k}": v for k, v in ep.dropped.items()},
+            **{f"can_dropped_{k}": v for k, v in app.can_port.dropped.items()},
+            **{f"rejected_{k}": v for k, v in app.rejected.items()},
+            "control_cycles": app.cycles,
+        }
+
+    def close(self) -> None:
+        logging.getLogger().removeHandler(self.errors)
+        self.injector.shutdown()
+        self.gcs.close()
+        self.loop.close()
+
+
 @dataclass
 class FuzzRun:
+    """A campaign of random batches from ``MavlinkFrames`` and ``CanFrames`` through one session."""
+
     mavlink_frames: int
     can_frames: int
     seed: int = 1
     mavlink_per_tick: int = 40  # a few datagrams of about 1 KB each
     can_per_tick: int = 40
-    rearm_every: int = 50  # ticks: a disarmed vehicle is armed in AUTO again, so both states are fuzzed
     failures: list[dict[str, Any]] = field(default_factory=list)
-    counts: Counter[str] = field(default_factory=Counter)
 
     def run(self) -> dict[str, Any]:
         rng = np.random.default_rng(self.seed)
-        config = AutopilotConfig()
-        scenario = Scenario(
-            name="fuzz", track=TrackSpec(points=TRACK), sim=SimSpec(duration_s=1e6, seed=self.seed)
-        )
-        port = _free_udp_port()
-        loop = InProcessLoop(scenario, config, mavlink=[f"udpin:127.0.0.1:{port}"])
-        errors = _Errors()
-        logging.getLogger().addHandler(errors)
-        gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        gcs.bind(("127.0.0.1", 0))
-        gcs.setblocking(False)
-        injector = can.Bus(interface="virtual", channel=loop.channel)
-        nodes = (
-            config.vehicle.node_id,
-            config.can.ahrs_node_id,
-            *range(ESC_NODE_ID_BASE, ESC_NODE_ID_BASE + 6),
-        )
-        mav = MavlinkFrames(rng, config.vehicle.system_id, config.mavlink.gcs_system_id)
-        cans = CanFrames(rng, nodes)
-        codec = make_codec(0, 0)
-        ticks = 0
         start = time.perf_counter()
+        session = FuzzSession(self.seed)
+        config = session.config
+        mav = MavlinkFrames(rng, config.vehicle.system_id, config.mavlink.gcs_system_id)
+        cans = CanFrames(rng, session.nodes)
+        sent_mav = sent_can = 0
         try:
-            loop.start_auto()
-            sent_mav = sent_can = 0
             while sent_mav < self.mavlink_frames or sent_can < self.can_frames:
                 batch_mav = [
                     mav.frame() for _ in range(min(self.mavlink_per_tick, self.mavlink_frames - sent_mav))
                 ]
                 batch_can = [cans.frame() for _ in range(min(self.can_per_tick, self.can_frames - sent_can))]
-                for datagram in _datagrams(batch_mav):
-                    gcs.sendto(datagram, ("127.0.0.1", port))
-                for msg in batch_can:
-                    injector.send(msg)
                 sent_mav += len(batch_mav)
                 sent_can += len(batch_can)
-                self._tick(loop, errors, batch_mav, batch_can)
-                _drain(gcs, codec, self.counts)
-                ticks += 1
-                if ticks % self.rearm_every == 0 and not loop.app.core.armed:
-                    for msg in arm_then_auto(config.vehicle.system_id):
-                        loop.send(msg)  # as a ground station would, refused or not
-                    self.counts["rearmed"] += loop.app.core.armed
-            # The last batch handled: one more tick so what arrived after the last cycle is read.
-            self._tick(loop, errors, [], [])
-            ep = loop.app.router.endpoints[0]
-            self.counts.update(
-                {
-                    "mavlink_sent": sent_mav,
-                    "mavlink_received": ep.received,
-                    **{f"mavlink_dropped_{k}": v for k, v in ep.dropped.items()},
-                    "can_sent": sent_can,
-                    **{f"can_dropped_{k}": v for k, v in loop.app.can_port.dropped.items()},
-                    **{f"rejected_{k}": v for k, v in loop.app.rejected.items()},
-                    "control_cycles": loop.app.cycles,
-                }
-            )
+                for kind, what in session.feed(batch_mav, batch_can):
+                    self._fail(kind, what, batch_mav, batch_can)
+            # One more tick, so what arrived after the last cycle is read too.
+            for kind, what in session.feed([], []):
+                self._fail(kind, what, [], [])
+            counts = {"mavlink_sent": sent_mav, "can_sent": sent_can, **session.tally()}
         finally:
-            logging.getLogger().removeHandler(errors)
-            injector.shutdown()
-            gcs.close()
-            loop.close()
-        wall = time.perf_counter() - start
+            session.close()
         return {
             "seed": self.seed,
             "mavlink_frames": self.mavlink_frames,
             "can_frames": self.can_frames,
-            "wall_s": round(wall, 1),
+            "wall_s": round(time.perf_counter() - start, 1),
             "uncaught": sum(1 for f in self.failures if f["kind"] == "uncaught"),
             "violations": sum(1 for f in self.failures if f["kind"] == "violation"),
             "failures": self.failures[:20],
-            "counts": dict(sorted(self.counts.items())),
+            "counts": dict(sorted(counts.items())),
         }
-
-    def _tick(
-        self, loop: InProcessLoop, errors: _Errors, batch_mav: list[bytes], batch_can: list[Any]
-    ) -> None:
-        app = loop.app
-        before_faults = sum(app.faults.values())
-        try:
-            loop.tick()
-        except Exception as err:  # the finding itself: recorded, and the run goes on
-            tb = err.__traceback__
-            while tb is not None and tb.tb_next is not None:
-                tb = tb.tb_next
-            place = f" at {tb.tb_frame.f_code.co_filename}:{tb.tb_lineno}" if tb is not None else ""
-            self._fail("uncaught", f"{type(err).__name__}: {err}{place}", batch_mav, batch_can)
-        caught = [k for k in app.rejected if k.startswith("failed_")]
-        if caught:
-            self._fail("uncaught", f"handler raised: {caught}", batch_mav, batch_can)
-            for k in caught:
-                self.counts[f"handler_{k}"] += app.rejected.pop(k)
-        if sum(app.faults.values()) != before_faults:
-            self._fail("uncaught", f"control fault: {dict(app.faults)}", batch_mav, batch_can)
-        if errors.records:
-            self._fail("uncaught", "; ".join(errors.records[:3]), batch_mav, batch_can)
-            errors.records.clear()
-        if bad := violations(app):
-            self._fail("violation", "; ".join(bad), batch_mav, batch_can)
 
     def _fail(self, kind: str, what: str, batch_mav: list[bytes], batch_can: list[Any]) -> None:
         self.failures.append(

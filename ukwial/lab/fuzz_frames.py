@@ -71,6 +71,35 @@ def _layout(cls: type) -> _Layout:
 LAYOUTS = tuple(_layout(cls) for _, cls in sorted(mavlink.mavlink_map.items()))
 
 
+def mavlink_frame(layout: _Layout, payload: bytes, seq: int, source: int, component: int) -> bytes:
+    """A MAVLink 2 frame of ``layout``'s message around ``payload``, with its valid CRC."""
+    msg_id = layout.msg_id
+    header = struct.pack(
+        "<BBBBBBBHB", 0xFD, len(payload), 0, 0, seq & 0xFF, source, component, msg_id & 0xFFFF, msg_id >> 16
+    )
+    crc = mavlink.x25crc(header[1:] + payload)
+    crc.accumulate(struct.pack("B", layout.crc_extra))
+    return header + payload + struct.pack("<H", crc.crc)
+
+
+def transfer_frames(
+    can_id: int, payload: bytes, base_crc: int, transfer_id: int, crc_error: int = 0
+) -> list[can.Message]:
+    """``payload`` as one DroneCAN transfer: a single frame, or several with the transfer CRC
+    (XORed with ``crc_error``) ahead and the toggle alternating, as dronecan's ``to_frames``."""
+    body = payload
+    if len(payload) > 7:
+        crc = crc16_from_bytes(payload, initial=base_crc) ^ crc_error
+        body = bytes([crc & 0xFF, crc >> 8]) + payload
+    frames, toggle = [], 0
+    chunks = [body[i : i + 7] for i in range(0, max(1, len(body)), 7)]
+    for k, chunk in enumerate(chunks):
+        tail = (0x80 if k == 0 else 0) | (0x40 if k == len(chunks) - 1 else 0) | toggle | transfer_id & 0x1F
+        frames.append(can.Message(arbitration_id=can_id, data=chunk + bytes([tail])))
+        toggle ^= 0x20
+    return frames
+
+
 class MavlinkFrames:
     """Frames as a ground station on ``gcs_system`` would send them to ``vehicle_system``, mostly."""
 
@@ -125,20 +154,15 @@ class MavlinkFrames:
         source = self.gcs_system if rng.random() < 0.8 else int(rng.integers(256))
         compid = (190, 0, 1, int(rng.integers(256)))[int(rng.integers(4))]
         self.seq = (self.seq + 1) & 0xFF
-        msg_id = layout.msg_id
-        header = struct.pack(
-            "<BBBBBBBHB", 0xFD, len(payload), 0, 0, self.seq, source, compid, msg_id & 0xFFFF, msg_id >> 16
-        )
-        crc = mavlink.x25crc(header[1:] + payload)
-        crc.accumulate(struct.pack("B", layout.crc_extra))
-        return header + payload + struct.pack("<H", crc.crc)
+        return mavlink_frame(layout, payload, self.seq, source, compid)
 
     def __iter__(self) -> Iterator[bytes]:
         while True:
             yield self.frame()
 
 
-def _types() -> tuple[tuple[object, bool], ...]:
+def dronecan_types() -> tuple[tuple[object, bool], ...]:
+    """The data types the autopilot and its nodes handle, and whether each is a service."""
     u = dronecan.uavcan
     return (
         (u.equipment.ahrs.Solution, False),
@@ -161,7 +185,7 @@ class CanFrames:
     def __init__(self, rng: np.random.Generator, nodes: tuple[int, ...]) -> None:
         self.rng = rng
         self.nodes = nodes  # the node ids the bus has (AHRS, ESCs, ours): sources and destinations
-        self.types = tuple((t, s, t.default_dtid, t.base_crc) for t, s in _types())
+        self.types = tuple((t, s, t.default_dtid, t.base_crc) for t, s in dronecan_types())
         self.pending: list[can.Message] = []
         self.transfer_id = 0
 
@@ -209,20 +233,11 @@ class CanFrames:
             can_id = priority << 24 | dtid << 8 | source
         payload = bytes(rng.integers(0, 256, int(rng.integers(0, 90)), dtype=np.uint8))
         self.transfer_id = (self.transfer_id + 1) & 0x1F
-        body = payload
-        if len(payload) > 7:
-            crc = crc16_from_bytes(payload, initial=base_crc)
-            if rng.random() < 0.1:
-                crc ^= 1 << int(rng.integers(16))
-            body = bytes([crc & 0xFF, crc >> 8]) + payload
-        frames, toggle = [], 0
-        chunks = [body[i : i + 7] for i in range(0, max(1, len(body)), 7)]
-        for k, chunk in enumerate(chunks):
-            tail = (0x80 if k == 0 else 0) | (0x40 if k == len(chunks) - 1 else 0) | toggle | self.transfer_id
-            if rng.random() < 0.02:
-                tail = int(rng.integers(256))  # a broken tail: a lost start, a repeated toggle
-            frames.append(can.Message(arbitration_id=can_id, data=chunk + bytes([tail])))
-            toggle ^= 0x20
+        crc_error = 1 << int(rng.integers(16)) if rng.random() < 0.1 else 0
+        frames = transfer_frames(can_id, payload, base_crc, self.transfer_id, crc_error)
+        for k in range(len(frames)):
+            if rng.random() < 0.02:  # a broken tail: a lost start, a repeated toggle
+                frames[k].data[-1] = int(rng.integers(256))
         if rng.random() < 0.05 and len(frames) > 1:
             del frames[int(rng.integers(len(frames)))]  # a frame lost on the way
         return frames
