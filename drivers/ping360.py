@@ -101,6 +101,22 @@ def transducer_request(profile: SonarProfile, angle_grad: int) -> bytes:
     return bytes(m.pack_msg_data())
 
 
+def whole_messages(data: bytes) -> bool:
+    """A datagram that is whole Ping messages ("BR", length, id, ids, payload, checksum), each with its
+    checksum right: only such a one is handed to brping's parser, which takes a byte per Python call
+    (about 1 us), so that a flood of anything else costs one ``sum`` per datagram."""
+    i = 0
+    while i < len(data):
+        if len(data) - i < 10 or data[i : i + 2] != b"BR":
+            return False
+        end = i + 10 + int.from_bytes(data[i + 2 : i + 4], "little")
+        checksum = int.from_bytes(data[end - 2 : end], "little")
+        if end > len(data) or sum(data[i : end - 2]) & 0xFFFF != checksum:
+            return False
+        i = end
+    return True
+
+
 @dataclass
 class Ping360Client:
     host: str
@@ -145,6 +161,11 @@ class Ping360Client:
         self._peer = (socket.gethostbyname(self.host), self.port)
         self._angles = self.profile.angles()
 
+    @property
+    def local_port(self) -> int:
+        """The UDP port the sonar's answers come to."""
+        return int(self._sock.getsockname()[1])
+
     def poll(self, wall_s: float, pose: Pose | None) -> tuple[list[Ping], bool]:
         """Read answers; send the next request. Returns (pings, a sweep ended)."""
         pings: list[Ping] = []
@@ -162,6 +183,9 @@ class Ping360Client:
                 continue
             if len(data) > self.max_datagram:
                 self.rejected["oversize_datagram"] += 1
+                continue
+            if not whole_messages(data):
+                self.rejected["bad_frame"] += 1
                 continue
             for b in data:
                 state = self._parser.parse_byte(b)

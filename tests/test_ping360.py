@@ -19,6 +19,7 @@ from drivers.ping360 import (
     cfar,
     cluster,
     transducer_request,
+    whole_messages,
 )
 from sitl.sonar import device_data
 
@@ -246,3 +247,18 @@ def test_a_full_circle_sweep_pings_every_bearing_once_then_sectors_resume(rig):
     sweep(sonar, client)  # the circle under way when the sector was asked for
     sector = sweep(sonar, client)
     assert not client.swept_circle and set(sector) <= set(client.profile.angles())
+
+
+def test_only_whole_ping_messages_reach_the_parser():
+    """A datagram is screened whole (start bytes, length, checksum) before brping parses it a byte
+    at a time, so garbage from the sonar's own address costs a sum per datagram."""
+    req = parse(transducer_request(SonarProfile(), 10))
+    good = device_data(req.angle, bytes(1200), req)
+    assert whole_messages(good) and whole_messages(good + good)
+    bad = bytearray(good)
+    bad[-1] ^= 0xFF
+    for data in (b"", good[:40], bytes(bad), good + b"\0", b"BR" + bytes(8), b"xx" + good[2:]):
+        assert not whole_messages(data) or data == b""
+    assert whole_messages(b"")  # nothing to parse is not a bad frame; recvfrom never gives it
+    shaped = b"BR" + (1190).to_bytes(2, "little") + (2300).to_bytes(2, "little") + bytes(1192)
+    assert not whole_messages(shaped)  # a device_data header around a wrong checksum

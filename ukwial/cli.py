@@ -242,6 +242,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
         run_cycle_bench(Path(args.out))
         return 0
+    if args.what == "flood":
+        from ukwial.lab.bench_flood import run_flood_bench
+
+        run_flood_bench(Path(args.out), seconds=args.seconds)
+        return 0
     if args.what == "fuzz":
         from ukwial.lab.fuzz import run_fuzz
 
@@ -376,6 +381,7 @@ def parser() -> argparse.ArgumentParser:
             "schedule",
             "reads",
             "fuzz",
+            "flood",
         ],
     )
     b.add_argument("--seeds", type=int, default=20, help="avoidance: tracker-in-the-loop runs per encounter")
@@ -386,11 +392,13 @@ def parser() -> argparse.ArgumentParser:
     b.add_argument("--frames", type=int, default=1_000_000, help="fuzz: MAVLink frames, and as many CAN")
     b.add_argument("--out", required=True)
     b.add_argument("--can", help="socketcan:vcan0 to measure over vcan0 (default: in-process virtual bus)")
-    b.add_argument("--duration", type=float, default=120.0, help="loop: simulated seconds per measurement")
+    b.add_argument(
+        "--duration", type=float, default=120.0, help="loop: simulated s per measurement; soak: simulated s"
+    )
     b.add_argument(
         "--rates", default="0,1000,4000,8000,16000,32000", help="mavlink: offered msg/s, comma-separated"
     )
-    b.add_argument("--seconds", type=float, default=6.0, help="mavlink: wall seconds per offered rate")
+    b.add_argument("--seconds", type=float, default=6.0, help="mavlink, flood: wall seconds per row")
     b.add_argument("--signing", action="store_true", help="mavlink: signing off and on, side by side")
     b.set_defaults(func=_cmd_bench)
     return p
