@@ -123,13 +123,17 @@ class SonarServer:
     rejected: int = 0
     pings: int = 0
     _sock: socket.socket | None = None
+    _bound_port: int = 0
     _parsers: dict[tuple[str, int], PingParser] = field(default_factory=dict)
 
     def open(self) -> None:
+        """Bind the spec's port; reopened after a close, the port it had (an ephemeral one included),
+        so that whoever it answered finds it again."""
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        s.bind((self.spec.host, self.spec.port))
+        s.bind((self.spec.host, self._bound_port or self.spec.port))
         s.setblocking(False)
         self._sock = s
+        self._bound_port = int(s.getsockname()[1])
 
     @property
     def port(self) -> int:

@@ -96,3 +96,17 @@ def test_contact_manoeuvres_are_piecewise_straight():
     s = contact_state(spec, 25.0)
     assert (s.north_m, s.east_m) == pytest.approx((10.0, 10.0 + 2.0 * 5.0))
     assert s.course_rad == pytest.approx(math.pi / 2) and s.speed_mps == 2.0
+
+
+def test_a_reopened_sonar_answers_on_the_port_it_had():
+    """Found by the soak: on an ephemeral port (port 0), a sonar closed and opened again (the
+    sonar-loss fault) came back on another port, so the autopilot's requests never reached it."""
+    srv = SonarServer(SonarSpec(port=0), np.random.default_rng(2))
+    srv.open()
+    first = srv.port
+    srv.close()
+    srv.open()
+    try:
+        assert srv.port == first
+    finally:
+        srv.close()
