@@ -21,9 +21,12 @@ def test_every_frame_generated_is_a_valid_frame_of_the_dialect():
     frames, codec = MavlinkFrames(rng, 1, 255), make_codec(0, 0)
     kinds = set()
     for _ in range(3000):
-        (msg,) = codec.parse_buffer(frames.frame())
-        assert msg.get_type() != "BAD_DATA"
-        kinds.add(msg.get_msgId())
+        frame = frames.frame()
+        (msg,) = codec.parse_buffer(frame)
+        # An incompatibility flag the parser does not know makes the frame one it must drop.
+        assert (msg.get_type() == "BAD_DATA") == (frame[2] not in (0, 1)), frame.hex()
+        if frame[2] in (0, 1):
+            kinds.add(msg.get_msgId())
     assert len(kinds) > 0.9 * len(LAYOUTS)  # every message id of the dialect is drawn
     can_frames = CanFrames(rng, (10, 20, 30))
     assert all(f.arbitration_id < 1 << 29 for f in (can_frames.frame() for _ in range(3000)))
@@ -34,7 +37,9 @@ def test_a_short_campaign_raises_nothing_and_leaves_only_valid_state():
     counts = result["counts"]
     assert result["uncaught"] == 0, result["failures"][:3]
     assert result["violations"] == 0, result["failures"][:3]
-    assert counts["mavlink_received"] == counts["mavlink_sent"] == 20_000  # every frame decoded
+    # Every frame decoded, but those with an unknown incompatibility flag (2 or 0x80), dropped.
+    assert counts["mavlink_received"] + counts["mavlink_dropped_bad_data"] == counts["mavlink_sent"] == 20_000
+    assert counts["mavlink_dropped_bad_data"] < 0.35 * 20_000
     assert counts["can_sent"] == 20_000
     # The frames got past the screens to the handlers: parameters answered, commands judged.
     assert counts["answer_PARAM_VALUE"] > 100

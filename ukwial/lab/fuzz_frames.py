@@ -12,6 +12,7 @@ the first ``if``.
 from __future__ import annotations
 
 import math
+import os
 import re
 import struct
 from collections.abc import Iterator
@@ -71,15 +72,28 @@ def _layout(cls: type) -> _Layout:
 LAYOUTS = tuple(_layout(cls) for _, cls in sorted(mavlink.mavlink_map.items()))
 
 
-def mavlink_frame(layout: _Layout, payload: bytes, seq: int, source: int, component: int) -> bytes:
-    """A MAVLink 2 frame of ``layout``'s message around ``payload``, with its valid CRC."""
+def mavlink_frame(
+    layout: _Layout, payload: bytes, seq: int, source: int, component: int, incompat: int = 0
+) -> bytes:
+    """A MAVLink 2 frame of ``layout``'s message around ``payload``, with its valid CRC; with the
+    signed flag (``incompat`` bit 0) 13 bytes of signature follow, random, as a forger's would."""
     msg_id = layout.msg_id
     header = struct.pack(
-        "<BBBBBBBHB", 0xFD, len(payload), 0, 0, seq & 0xFF, source, component, msg_id & 0xFFFF, msg_id >> 16
+        "<BBBBBBBHB",
+        0xFD,
+        len(payload),
+        incompat,
+        0,
+        seq & 0xFF,
+        source,
+        component,
+        msg_id & 0xFFFF,
+        msg_id >> 16,
     )
     crc = mavlink.x25crc(header[1:] + payload)
     crc.accumulate(struct.pack("B", layout.crc_extra))
-    return header + payload + struct.pack("<H", crc.crc)
+    signature = os.urandom(13) if incompat & 1 else b""
+    return header + payload + struct.pack("<H", crc.crc) + signature
 
 
 def transfer_frames(
@@ -154,7 +168,8 @@ class MavlinkFrames:
         source = self.gcs_system if rng.random() < 0.8 else int(rng.integers(256))
         compid = (190, 0, 1, int(rng.integers(256)))[int(rng.integers(4))]
         self.seq = (self.seq + 1) & 0xFF
-        return mavlink_frame(layout, payload, self.seq, source, compid)
+        incompat = (0, 0, 0, 0, 1, 2, 0x80)[int(rng.integers(7))]  # B2's flags: 0, signed, unknown
+        return mavlink_frame(layout, payload, self.seq, source, compid, incompat)
 
     def __iter__(self) -> Iterator[bytes]:
         while True:
