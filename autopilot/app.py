@@ -118,7 +118,10 @@ class AutopilotApp(MavlinkIn):
         self.bus = BusNode(self.can_port, self.config.can, self.state_dir)
         self.bus.serve_restart(lambda: self.core.armed)
         self.core.arming_check = lambda: (
-            self.bus.arming_block() or self.gcs.arming_block(self.config.gcs_failsafe)
+            self.bus.arming_block()
+            or self.gcs.arming_block(self.config.gcs_failsafe)
+            or self.sonar_fs.arming_block(self.config.sonar_failsafe)
+            or self.battery.arming_block(self.config.battery_failsafe)
         )
         self.navigator = Navigator(self.config.navigation)
         self.sonar_front = SonarFront(Tracker(self.config.tracker), self.sonar, self.contact_log)

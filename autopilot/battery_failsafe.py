@@ -74,6 +74,13 @@ class BatteryMonitor:
             return None
         return replace(r, low=self.low)
 
+    def arming_block(self, p: BatteryFailsafeParams) -> tuple[int, str] | None:
+        """No arming once the battery is low with an action configured, as ArduPilot's arming check
+        refuses with a battery failsafe active ("Battery 1 below minimum arming voltage" aside)."""
+        if p.fs_low_act >= 1 and self.low:
+            return mavlink.MAV_RESULT_DENIED, "Arm: battery low"
+        return None
+
     def check(self, now_s: float, core: VehicleCore, p: BatteryFailsafeParams) -> None:
         r = self.fresh(now_s)
         if self.low or p.low_volt <= 0.0 or r is None:

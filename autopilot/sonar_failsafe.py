@@ -57,6 +57,13 @@ class SonarFailsafe:
     _slowed: tuple[float, float] | None = None  # (the speed replaced, the speed set) by action 2
     _warned_s: float = -math.inf
 
+    def arming_block(self, p: SonarFailsafeParams) -> tuple[int, str] | None:
+        """With an action configured, no arming while the sonar is lost: the vehicle would set off
+        blind, into the failsafe it is in (ArduPilot refuses to arm with a failsafe active)."""
+        if p.enable >= 2 and self.lost:
+            return mavlink.MAV_RESULT_DENIED, "Arm: sonar lost"
+        return None
+
     def check(
         self, now_s: float, answered_s: float | None, core: VehicleCore, p: SonarFailsafeParams
     ) -> bool:

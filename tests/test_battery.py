@@ -14,6 +14,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot import telemetry
 from autopilot.battery_failsafe import BatteryFailsafeParams, BatteryMonitor
+from autopilot.commands import command_long
 from autopilot.config import AutopilotConfig
 from autopilot.params import PARAMS
 from sitl.battery import Battery, BatterySpec
@@ -131,3 +132,17 @@ def test_in_process_the_sitl_pack_runs_low_and_the_autopilot_disarms_within_the_
         assert not status.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
     finally:
         loop.close()
+
+
+def test_arming_is_refused_once_the_battery_is_low():
+    core, mon = in_auto(), BatteryMonitor()
+    p = BatteryFailsafeParams(low_volt=45.0, low_timer_s=2.0, fs_low_act=2)
+    core.arming_check = lambda: mon.arming_block(p)
+    for t in range(100, 104):
+        mon.on_info(info(44.0), float(t))
+        mon.check(float(t), core, p)
+    assert mon.low and not core.armed
+    (ack,) = core.handle(command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1), 104.0)
+    assert ack.result == mavlink.MAV_RESULT_DENIED and not core.armed
+    assert "Arm: battery low" in texts(core)
+    assert mon.arming_block(BatteryFailsafeParams(low_volt=45.0, fs_low_act=0)) is None  # no action

@@ -8,6 +8,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot import telemetry
+from autopilot.commands import command_long
 from autopilot.config import AutopilotConfig
 from autopilot.modes import Mode
 from autopilot.params import PARAMS
@@ -103,3 +104,20 @@ def test_the_parameters_are_named_and_checked():
         SonarFailsafeParams(timeout_s=10.0, coast_s=5.0).validate()
     # SAFETY-CASES D1: said 2 s after the last echo, dropped by 5 s, the speed setpoint to 0.
     assert AutopilotConfig().sonar_failsafe == SonarFailsafeParams(2, 2.0, 5.0, 0.0)
+
+
+def test_arming_is_refused_while_the_sonar_is_lost_and_allowed_once_it_is_back():
+    core, fs = in_auto(), SonarFailsafe()
+    p = SonarFailsafeParams(enable=2, timeout_s=2.0)
+    core.arming_check = lambda: fs.arming_block(p)
+    fs.check(0.0, 0.0, core, p)
+    fs.check(3.0, 0.0, core, p)
+    assert fs.lost
+    core.handle(command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0), 3.0)
+    (ack,) = core.handle(command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1), 3.1)
+    assert ack.result == mavlink.MAV_RESULT_DENIED and not core.armed
+    assert "Arm: sonar lost" in texts(core)
+    fs.check(4.0, 3.9, core, p)  # an answer: back
+    (ack,) = core.handle(command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1), 4.1)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and core.armed
+    assert fs.arming_block(SonarFailsafeParams(enable=1)) is None  # warn only: no block
