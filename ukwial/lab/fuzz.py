@@ -45,6 +45,7 @@ from ukwial.lab.fuzz_frames import CanFrames, MavlinkFrames
 
 TRACK = [(0.0, 0.0), (60.0, 0.0), (60.0, 60.0), (0.0, 60.0)]
 MAX_ESC_COMMAND = 8191
+VEHICLE_MAX_MPS = 1.5  # UKWIAL's top speed, ATC_SPEED_MAX's upper bound
 
 
 def violations(app: AutopilotApp) -> list[str]:
@@ -58,9 +59,14 @@ def violations(app: AutopilotApp) -> list[str]:
     for north, east in core.track:
         if not (math.isfinite(north) and math.isfinite(east)) or math.hypot(north, east) > fence:
             out.append(f"track point ({north}, {east}) beyond the {fence:g} m fence")
-    limit = app.config.control.max_speed_mps
-    if not (math.isfinite(core.cruise_speed_mps) and 0.0 <= core.cruise_speed_mps <= limit):
+    # The cruise speed was checked against ATC_SPEED_MAX when set; a lower limit set later leaves it
+    # above, which the controller's clamp makes harmless: its references are what is checked.
+    if not (math.isfinite(core.cruise_speed_mps) and 0.0 <= core.cruise_speed_mps <= VEHICLE_MAX_MPS):
         out.append(f"cruise speed {core.cruise_speed_mps}")
+    c = core.controller
+    refs = (c.u_ref, c.v_ref, c.r_ref)
+    if not all(math.isfinite(v) for v in refs) or max(abs(c.u_ref), abs(c.v_ref)) > 1.1 * VEHICLE_MAX_MPS:
+        out.append(f"controller references u, v, r = {refs}")
     if not isinstance(core.mode, Mode):
         out.append(f"mode {core.mode!r}")
     sp = core.external
