@@ -72,3 +72,21 @@ def test_a_method_changed_in_flight_starts_from_its_own_state():
     av.configure(AvoidanceParams(method="paper", sigma_k=0.0), av.limits)
     assert av.phase == Phase.TRACK and type(av.method).__name__ == "Paper"
     assert any(e.startswith("Avoidance turn") for e in av.events)  # announced events are kept
+
+
+@pytest.mark.parametrize("name", sorted(METHODS))
+def test_a_vehicle_stopped_by_a_failsafe_stands_avoidance_down(name):
+    """Found by the soak: the sonar-loss failsafe set the cruise speed to 0 m/s with a manoeuvre
+    under way, and the constrained method's rollout divided its time loss by it (ZeroDivisionError,
+    a control fault that disarmed the vehicle every cycle). A stopped vehicle has no time loss to
+    minimise: every method stands down, its manoeuvre reset, until the speed is given back."""
+    av = Avoidance(AvoidanceParams(method=name, sigma_k=0.0))
+    own = OwnMotion(0.0, 0.0, 0.0, 1.0, 0.0)
+    threats = [Threat(P1, 25.0, 1)]
+    av.step(0.0, own, 0.0, 1.0, (400.0, 0.0), 0.0, threats)
+    for t in (0.02, 0.04, 1.0):
+        cmd = av.step(t, own, 0.0, 0.0, (400.0, 0.0), 0.0, threats)
+        assert cmd == Command(0.0, 0.0, None, Phase.TRACK)
+    assert av.phase == Phase.TRACK
+    cmd = av.step(2.0, own, 0.0, 1.0, (400.0, 0.0), 0.0, threats)  # the speed back: plans again
+    assert (cmd.phase == Phase.TRACK) == (name == "none")

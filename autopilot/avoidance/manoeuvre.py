@@ -75,7 +75,9 @@ class Avoidance:
         cross_track_m: float,
         threats: list[Threat],
     ) -> Command:
-        if not self.params.enabled:
+        # Off, or a vehicle stopped on its track by a failsafe (no time loss to minimise, and the
+        # methods divide by the cruise speed): the track's command, the manoeuvre forgotten.
+        if not self.params.enabled or speed_mps <= 0.0:
             if self.state.phase != Phase.TRACK:
                 self.reset()
             return Command(speed_mps, desired_rad, None, Phase.TRACK)
