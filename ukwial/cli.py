@@ -242,6 +242,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
         run_cycle_bench(Path(args.out))
         return 0
+    if args.what == "soak":
+        from ukwial.lab.soak import run_soak
+
+        result = run_soak(Path(args.out), duration_s=args.duration, seed=args.seed)
+        return 0 if result["failure_count"] == 0 else 1
     if args.what == "flood":
         from ukwial.lab.bench_flood import run_flood_bench
 
@@ -382,6 +387,7 @@ def parser() -> argparse.ArgumentParser:
             "reads",
             "fuzz",
             "flood",
+            "soak",
         ],
     )
     b.add_argument("--seeds", type=int, default=20, help="avoidance: tracker-in-the-loop runs per encounter")
