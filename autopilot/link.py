@@ -22,6 +22,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from drivers.mavlink_port import Endpoint, make_codec
 from drivers.mavlink_signing import Signing
+from drivers.mavlink_wire import wire_fault
 from drivers.tlog import TlogWriter
 
 log = logging.getLogger(__name__)
@@ -99,10 +100,18 @@ class Router:
 
     def send(self, msg: mavlink.MAVLink_message, to: Any = None) -> None:
         """Pack with our ids; to every endpoint, or only to channel ``to``."""
+        fault = wire_fault(msg)
+        if fault is not None:  # refused before pack(), which would fail half-way through the send
+            per_type = f"encode_range_{msg.get_type()}"
+            if self.dropped[per_type] == 0:
+                log.warning("not sending %s: %s", msg.get_type(), fault)  # once per type
+            self.dropped["encode_range"] += 1
+            self.dropped[per_type] += 1
+            return
         self.signing.before_send(self._codec)
         try:
             data = msg.pack(self._codec)
-        except Exception as err:  # a field out of its wire range is our bug, not a reason to stop
+        except Exception as err:  # the last guard: pack() failing is our bug, not a reason to stop
             self.dropped["encode_error"] += 1
             log.warning("cannot pack %s: %s", msg.get_type(), err)
             return

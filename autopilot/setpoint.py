@@ -117,6 +117,23 @@ def body_velocity(
     )
 
 
+def outgoing_velocity(
+    setpoint: Setpoint, *, time_boot_ms: int, target_system: int, target_component: int
+) -> mavlink.MAVLink_set_position_target_local_ned_message:
+    """The message for a setpoint we send a flight controller, checked as a received one is first;
+    raises :class:`SetpointError` for a non-finite or out-of-range value rather than send it."""
+    vx = setpoint.vx_mps or 0.0
+    _check_velocity(vx, 0.0, setpoint.heading_rad, setpoint.yaw_rate_radps)
+    return velocity_setpoint(
+        surge_mps=vx,
+        heading_rad=setpoint.heading_rad,
+        yaw_rate_radps=setpoint.yaw_rate_radps,
+        time_boot_ms=int(time_boot_ms) & 0xFFFFFFFF,
+        target_system=target_system,
+        target_component=target_component,
+    )
+
+
 def from_mavlink(msg: mavlink.MAVLink_message, stamp_s: float) -> Setpoint:
     """Turn a setpoint message into a :class:`Setpoint`; raises :class:`SetpointError` if unusable."""
     src = msg.get_srcSystem() if hasattr(msg, "get_srcSystem") else 0

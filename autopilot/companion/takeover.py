@@ -19,7 +19,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from autopilot.avoidance.types import Command, Phase
 from autopilot.companion.fc_view import FcView
 from autopilot.modes import Mode
-from autopilot.setpoint import Setpoint, velocity_setpoint
+from autopilot.setpoint import Setpoint, SetpointError, outgoing_velocity
 
 
 class Stage(StrEnum):
@@ -41,6 +41,7 @@ class Takeover:
     stage: Stage = Stage.WATCHING
     events: list[tuple[int, str]] = field(default_factory=list)
     setpoints_sent: int = 0
+    setpoints_refused: int = 0  # non-finite or out of range: not sent, ArduSub's timeout then holds
     stand_down: bool = False  # set with STOOD_DOWN: the owner turns its AVD_ENABLE off
     _asked_s: float = 0.0  # FC time (its clock, when it has told us one)
     _requests: int = 0
@@ -188,15 +189,16 @@ class Takeover:
         # Within a tenth of the period: a send due on a cycle boundary is not put off a whole cycle.
         if setpoint is not None and now_s - self._sent_s >= 0.9 * self.setpoint_period_s:
             self._sent_s = now_s
-            self.setpoints_sent += 1
-            out.append(
-                velocity_setpoint(
-                    surge_mps=setpoint.vx_mps or 0.0,
-                    heading_rad=setpoint.heading_rad,
-                    yaw_rate_radps=setpoint.yaw_rate_radps,
-                    time_boot_ms=int(now_s * 1000) & 0xFFFFFFFF,
+            try:
+                msg = outgoing_velocity(
+                    setpoint,
+                    time_boot_ms=int(now_s * 1000),
                     target_system=view.system_id,
                     target_component=view.component_id,
                 )
-            )
+            except SetpointError:
+                self.setpoints_refused += 1
+                return out
+            self.setpoints_sent += 1
+            out.append(msg)
         return out
