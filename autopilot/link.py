@@ -20,7 +20,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from drivers.mavlink_port import Endpoint, make_codec
+from drivers.mavlink_framing import make_codec
+from drivers.mavlink_port import Endpoint
 from drivers.mavlink_signing import Signing
 from drivers.mavlink_wire import wire_fault
 from drivers.tlog import TlogWriter

@@ -28,16 +28,11 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from drivers.config import local_address_for, parse_host_port
 from drivers.errors import ConfigError, DriverError
+from drivers.mavlink_framing import Framer
 
 log = logging.getLogger(__name__)
 
 SO_RXQ_OVFL = getattr(socket, "SO_RXQ_OVFL", 40)  # Linux: the kernel's drop count per datagram
-
-
-def make_codec(system_id: int, component_id: int) -> mavlink.MAVLink:
-    codec = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
-    codec.robust_parsing = True  # bad bytes become BAD_DATA messages instead of exceptions
-    return codec
 
 
 @dataclass
@@ -48,38 +43,19 @@ class Endpoint:
     dropped: Counter[str] = field(default_factory=Counter)
     received: int = 0
     sent_bytes: int = 0
-    _codecs: dict[Any, mavlink.MAVLink] = field(default_factory=dict)
+    _framers: dict[Any, Framer] = field(default_factory=dict)
 
-    # A datagram carries whole packets: bytes left over at its end are a truncated packet, and must
-    # not swallow the next datagram's packets. Streams (TCP, serial) keep their partial packets.
+    # A datagram carries whole packets (its leftover bytes never join the next datagram's); streams
+    # (TCP, serial) keep a partial packet for the bytes that complete it.
     datagrams = False
 
     def _parse(self, peer: Any, data: bytes) -> list[mavlink.MAVLink_message]:
-        codec = self._codecs.get(peer)
-        if codec is None:
-            codec = self._codecs[peer] = make_codec(0, 0)
-        try:
-            msgs = codec.parse_buffer(data) or []
-        except Exception as err:  # pymavlink raises assorted errors on hostile input
-            self.dropped["decode_error"] += 1
-            log.debug("MAVLink decode on %s: %s", self.spec, err)
-            self._codecs[peer] = make_codec(0, 0)
-            return []
-        if self.datagrams and codec.buf_len() > 0:
-            self.dropped["truncated"] += 1
-            self._codecs[peer] = make_codec(0, 0)
-        out = []
-        for m in msgs:
-            if m.get_type() == "BAD_DATA":
-                self.dropped["bad_data"] += 1
-                continue
-            if isinstance(m, mavlink.MAVLink_unknown):
-                # Not in our dialect: pymavlink checked neither its CRC nor anything else.
-                self.dropped["unknown_msgid"] += 1
-                continue
-            self.received += 1
-            out.append(m)
-        return out
+        framer = self._framers.get(peer)
+        if framer is None:
+            framer = self._framers[peer] = Framer(datagrams=self.datagrams, dropped=self.dropped)
+        msgs = framer.feed(data, time.monotonic())
+        self.received += len(msgs)
+        return msgs
 
     def poll(self) -> list[tuple[mavlink.MAVLink_message, Any]]:
         out = []
@@ -125,6 +101,8 @@ class UdpEndpoint(Endpoint):
     peer_timeout_s: float = 30.0
     max_datagrams: int = 500  # a poll's input queue: beyond it the oldest are dropped (counted)
     max_drain: int = 4000  # datagrams read per poll at most
+    max_poll_bytes: int = 32768  # read per poll at most (and one datagram more): the rest waits queued
+    largest_poll_bytes: int = 0
     peers: dict[tuple[str, int], float] = field(default_factory=dict)  # address -> last heard
     _sock: socket.socket = field(init=False)
     _fixed: tuple[str, int] | None = None
@@ -155,6 +133,7 @@ class UdpEndpoint(Endpoint):
         for peer, last in list(self.peers.items()):
             if now - last > self.peer_timeout_s:
                 del self.peers[peer]
+                self._framers.pop(peer, None)
         if addr not in self.peers and len(self.peers) >= self.max_peers:
             return False
         self.peers[addr] = now
@@ -167,7 +146,10 @@ class UdpEndpoint(Endpoint):
     def _read(self) -> list[tuple[Any, bytes]]:
         """At most ``max_datagrams`` of the newest; every datagram is either returned or counted."""
         queue: deque[tuple[Any, bytes]] = deque(maxlen=self.max_datagrams)
+        read = 0
         for _ in range(self.max_drain):
+            if read >= self.max_poll_bytes:
+                break
             try:
                 data, ancillary, _flags, addr = self._sock.recvmsg(65535, socket.CMSG_SPACE(4))
             except (BlockingIOError, InterruptedError):
@@ -176,6 +158,7 @@ class UdpEndpoint(Endpoint):
                 self.dropped["socket_error"] += 1
                 log.debug("MAVLink receive on %s: %s", self.spec, err)
                 continue
+            read += len(data)
             self._count_kernel_drops(ancillary)
             if not self._heard(addr, time.monotonic()):
                 self.dropped["foreign_sender" if self._fixed is not None else "too_many_peers"] += 1
@@ -183,6 +166,7 @@ class UdpEndpoint(Endpoint):
             if len(queue) == queue.maxlen:
                 self.dropped["input_overflow"] += 1  # the oldest gives way: stale commands age worst
             queue.append((addr, data))
+        self.largest_poll_bytes = max(self.largest_poll_bytes, read)
         return list(queue)
 
     def _count_kernel_drops(self, ancillary: list[tuple[int, int, bytes]]) -> None:
@@ -246,7 +230,7 @@ class TcpServerEndpoint(Endpoint):
         sock = self.clients.pop(fd, None)
         if sock is not None:
             sock.close()
-        self._codecs.pop(fd, None)
+        self._framers.pop(fd, None)
 
     def _read(self) -> list[tuple[Any, bytes]]:
         while True:

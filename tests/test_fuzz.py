@@ -11,7 +11,7 @@ import pytest
 
 from autopilot import params
 from autopilot.vehicle import VehicleCore
-from drivers.mavlink_port import make_codec
+from drivers.mavlink_framing import make_codec
 from ukwial.lab.fuzz import FuzzRun
 from ukwial.lab.fuzz_frames import LAYOUTS, CanFrames, MavlinkFrames
 
@@ -38,8 +38,10 @@ def test_a_short_campaign_raises_nothing_and_leaves_only_valid_state():
     assert result["uncaught"] == 0, result["failures"][:3]
     assert result["violations"] == 0, result["failures"][:3]
     # Every frame decoded, but those with an unknown incompatibility flag (2 or 0x80), dropped.
-    assert counts["mavlink_received"] + counts["mavlink_dropped_bad_data"] == counts["mavlink_sent"] == 20_000
-    assert counts["mavlink_dropped_bad_data"] < 0.35 * 20_000
+    assert (
+        counts["mavlink_received"] + counts["mavlink_sent_unknown_flags"] == counts["mavlink_sent"] == 20_000
+    )
+    assert counts["mavlink_sent_unknown_flags"] < 0.35 * 20_000
     assert counts["can_sent"] == 20_000
     # The frames got past the screens to the handlers: parameters answered, commands judged.
     assert counts["answer_PARAM_VALUE"] > 100

@@ -37,7 +37,7 @@ from autopilot.link import MAX_STREAM_HZ
 from autopilot.modes import Mode
 from drivers import strict_json
 from drivers.errors import ConfigError
-from drivers.mavlink_port import make_codec
+from drivers.mavlink_framing import make_codec
 from sitl.devices import ESC_NODE_ID_BASE
 from sitl.scenario import Scenario, SimSpec, TrackSpec
 from ukwial.demo import InProcessLoop
@@ -234,7 +234,12 @@ class FuzzRun:
             # One more tick, so what arrived after the last cycle is read too.
             for kind, what in session.feed([], []):
                 self._fail(kind, what, [], [])
-            counts = {"mavlink_sent": sent_mav, "can_sent": sent_can, **session.tally()}
+            counts = {
+                "mavlink_sent": sent_mav,
+                "mavlink_sent_unknown_flags": mav.unknown_flags,
+                "can_sent": sent_can,
+                **session.tally(),
+            }
         finally:
             session.close()
         return {

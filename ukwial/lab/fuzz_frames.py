@@ -122,6 +122,7 @@ class MavlinkFrames:
         self.vehicle_system = vehicle_system
         self.gcs_system = gcs_system
         self.seq = 0
+        self.unknown_flags = 0  # frames sent with an incompatibility flag MAVLink 2 does not define
 
     def _value(self, code: str, size: int = 0) -> object:
         rng = self.rng
@@ -169,6 +170,7 @@ class MavlinkFrames:
         compid = (190, 0, 1, int(rng.integers(256)))[int(rng.integers(4))]
         self.seq = (self.seq + 1) & 0xFF
         incompat = (0, 0, 0, 0, 1, 2, 0x80)[int(rng.integers(7))]  # B2's flags: 0, signed, unknown
+        self.unknown_flags += incompat > 1
         return mavlink_frame(layout, payload, self.seq, source, compid, incompat)
 
     def __iter__(self) -> Iterator[bytes]:
