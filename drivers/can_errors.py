@@ -38,7 +38,7 @@ class ControllerState:
     state: State = "active"
     counts: Counter[str] = field(default_factory=Counter)
     returns: int = 0  # times the bus came back from bus-off or down, for its users to resume afresh
-    down_since_s: float = 0.0  # wall clock (the kernel's frame stamps are on it) when it went down
+    down_since_s: float = 0.0  # monotonic clock, when it went down
 
     def on_error_frame(self, can_id: int, data: bytes) -> State | None:
         """Count the frame's classes; the controller's new state if this frame changed it."""

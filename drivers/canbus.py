@@ -115,14 +115,16 @@ class BusDriver(AbstractDriver):  # type: ignore[misc]
                 msg = self.bus.recv(timeout=wait)
             except can.CanError as err:
                 self.dropped["rx_error"] += 1
-                if self.controller.on_receive_error(time.time()) is not None:
+                if self.controller.on_receive_error(time.monotonic()) is not None:
                     log.warning("CAN receive failing: %s", err)
                 # The wait asked for, taken: a socket that fails at once must not spin its caller.
                 time.sleep(wait)
                 return None
             if msg is None:
                 return None
-            if self.controller.on_receive(msg.timestamp) is not None:
+            # The kernel stamps on the wall clock; compared on the monotonic one, a clock step is harmless.
+            arrived = msg.timestamp - time.time() + time.monotonic()
+            if self.controller.on_receive(arrived) is not None:
                 log.warning("CAN frames arriving again")
             wait = 0.0
             self.budget -= 1
@@ -166,7 +168,7 @@ class BusDriver(AbstractDriver):  # type: ignore[misc]
             # A full queue on the bus is a status, not a crash: the next cycle sends afresh.
             self.dropped["tx_error"] += 1
             log.debug("CAN send failed: %s", err)
-            if self.controller.on_send_error(getattr(err, "error_code", None), time.time()):
+            if self.controller.on_send_error(getattr(err, "error_code", None), time.monotonic()):
                 log.warning("CAN send failing: %s", err)
             if not tail & _END:
                 self._abandoned = key
