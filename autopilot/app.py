@@ -357,6 +357,8 @@ class AutopilotApp(MavlinkIn):
             health=self._health,
             load_fraction=self._load,
             signing=self.router.signing,
+            drop_rate_comm=self.router.quality.drop_rate_comm(),
+            errors_comm=self.router.corrupted(),
         )
         return telemetry.build(name, snapshot)
 

@@ -14,12 +14,14 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from drivers.link_quality import LinkQuality
 from drivers.mavlink_framing import make_codec
 from drivers.mavlink_port import Endpoint
 from drivers.mavlink_signing import Signing
@@ -56,6 +58,7 @@ class Router:
     forwarding: frozenset[str] = frozenset()  # specs of the endpoints that forward
     forwarded: int = 0
     dropped: Counter[str] = field(default_factory=Counter)
+    quality: LinkQuality = field(default_factory=LinkQuality)  # loss from senders' sequence gaps
     _codec: mavlink.MAVLink = field(init=False)
 
     def __post_init__(self) -> None:
@@ -76,6 +79,8 @@ class Router:
                 if msg.get_srcSystem() == self.system_id and msg.get_srcComponent() == self.component_id:
                     self.dropped["own_id"] += 1  # a loop, or someone using our identity
                     continue
+                source = (msg.get_srcSystem(), msg.get_srcComponent())
+                self.quality.heard(source, msg.get_seq(), time.monotonic())
                 target = getattr(msg, "target_system", 0)
                 # Another system's, or another component of ours (a companion, as component 196).
                 other = target != self.system_id or getattr(msg, "target_component", 0) not in (
@@ -92,6 +97,11 @@ class Router:
                 else:
                     self.dropped["other_target"] += 1
         return mine
+
+    def corrupted(self) -> int:
+        """Frames that arrived damaged on every endpoint: SYS_STATUS ``errors_comm``, held at its top."""
+        reasons = ("bad_frame", "truncated", "decode_error")
+        return min(0xFFFE, sum(ep.dropped[r] for ep in self.endpoints for r in reasons))
 
     def _forward(self, raw: bytes, channel: Any) -> None:
         for ep in self.endpoints:

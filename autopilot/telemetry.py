@@ -74,7 +74,9 @@ def heartbeat(mode: Mode, armed: bool, critical: bool = False) -> mavlink.MAVLin
     )
 
 
-def sys_status(h: Health, load_fraction: float) -> mavlink.MAVLink_sys_status_message:
+def sys_status(
+    h: Health, load_fraction: float, drop_rate_comm: int = 0, errors_comm: int = 0
+) -> mavlink.MAVLink_sys_status_message:
     sensors = {
         S.MAV_SYS_STATUS_SENSOR_3D_GYRO: h.ahrs,
         S.MAV_SYS_STATUS_SENSOR_3D_MAG: h.ahrs,
@@ -88,10 +90,8 @@ def sys_status(h: Health, load_fraction: float) -> mavlink.MAVLink_sys_status_me
     }
     if h.battery is not None:
         sensors[S.MAV_SYS_STATUS_SENSOR_BATTERY] = not h.battery.low
-    if h.sonar is not None:
-        sensors[S.MAV_SYS_STATUS_SENSOR_PROXIMITY] = (
-            h.sonar
-        )  # the scanning sonar, as ArduPilot's rangefinders
+    if h.sonar is not None:  # the scanning sonar, as ArduPilot's rangefinders
+        sensors[S.MAV_SYS_STATUS_SENSOR_PROXIMITY] = h.sonar
     present = 0
     healthy = 0
     for bit, ok in sensors.items():
@@ -107,7 +107,9 @@ def sys_status(h: Health, load_fraction: float) -> mavlink.MAVLink_sys_status_me
     mv = UNKNOWN_U16 if b is None else min(UNKNOWN_U16 - 1, round(b.voltage_v * 1000))
     ca = -1 if b is None or b.current_a is None else max(-1, min(32767, round(b.current_a * 100)))
     pct = -1 if b is None or b.remaining_pct is None else b.remaining_pct
-    return mavlink.MAVLink_sys_status_message(present, enabled, healthy, load, mv, ca, pct, 0, 0, 0, 0, 0, 0)
+    return mavlink.MAVLink_sys_status_message(
+        present, enabled, healthy, load, mv, ca, pct, drop_rate_comm, errors_comm, 0, 0, 0, 0
+    )
 
 
 def attitude(own: OwnShip, time_boot_ms: int) -> mavlink.MAVLink_attitude_message:
@@ -339,6 +341,8 @@ class Snapshot:
     health: Callable[[], Health]
     load_fraction: float
     signing: Any = None  # drivers.mavlink_signing.Signing of the link
+    drop_rate_comm: int = 0  # packets lost on the way to us, in 0.01 %
+    errors_comm: int = 0  # frames that arrived damaged
 
 
 def signing_status(signing: Any, time_boot_ms: int) -> list[Any]:
@@ -363,7 +367,10 @@ def _nav_controller(s: Snapshot) -> Any:
 # when there is nothing to report. Those marked ``True`` need a navigation solution.
 STREAMS: dict[str, tuple[bool, Callable[[Snapshot], Any]]] = {
     "HEARTBEAT": (False, lambda s: heartbeat(s.core.mode, s.core.armed, failing(s.health()))),
-    "SYS_STATUS": (False, lambda s: sys_status(s.health(), s.load_fraction)),
+    "SYS_STATUS": (
+        False,
+        lambda s: sys_status(s.health(), s.load_fraction, s.drop_rate_comm, s.errors_comm),
+    ),
     "AUTOPILOT_VERSION": (False, lambda s: autopilot_version(s.system_id)),
     "HOME_POSITION": (False, lambda s: home_position(s.origin)),
     "MISSION_CURRENT": (False, lambda s: s.mission_current()),
