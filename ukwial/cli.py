@@ -252,6 +252,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
         run_flood_bench(Path(args.out), seconds=args.seconds)
         return 0
+    if args.what == "linkflood":
+        from ukwial.lab.bench_link_flood import run_link_flood_bench
+
+        run_link_flood_bench(Path(args.out), seconds=args.seconds)
+        return 0
     if args.what == "fuzz":
         from ukwial.lab.fuzz import run_fuzz
 
@@ -387,6 +392,7 @@ def parser() -> argparse.ArgumentParser:
             "reads",
             "fuzz",
             "flood",
+            "linkflood",
             "soak",
         ],
     )
@@ -404,7 +410,9 @@ def parser() -> argparse.ArgumentParser:
     b.add_argument(
         "--rates", default="0,1000,4000,8000,16000,32000", help="mavlink: offered msg/s, comma-separated"
     )
-    b.add_argument("--seconds", type=float, default=6.0, help="mavlink, flood: wall seconds per row")
+    b.add_argument(
+        "--seconds", type=float, default=6.0, help="mavlink, flood, linkflood: wall seconds per row"
+    )
     b.add_argument("--signing", action="store_true", help="mavlink: signing off and on, side by side")
     b.set_defaults(func=_cmd_bench)
     return p
