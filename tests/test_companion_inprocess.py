@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -163,3 +164,50 @@ def test_the_companion_killed_mid_manoeuvre_leaves_the_fc_holding_on_its_setpoin
     # ArduSub's 3 s GUIDED velocity timeout after the last setpoint, then position hold, still GUIDED.
     assert held is not None and 3.0 <= held - last <= 3.1
     assert loop.app.core.mode == Mode.GUIDED and speed < 0.2
+
+
+def test_a_lost_sonar_holds_the_fc_in_poshold_and_its_return_resumes_the_mission(tmp_path):
+    """The companion's sonar-loss failsafe (FS_SONAR_ENABLE 2) against the FC over MAVLink: the SITL's
+    sonar stops answering, the FC is asked for POSHOLD; it answers again, AUTO at the item it flew."""
+    loop, companion = _pair(tmp_path)
+    said: list[str] = []
+    send = companion.router.send
+
+    def record(msg, to=None):
+        if msg.get_type() == "STATUSTEXT":
+            said.append(msg.text.decode() if isinstance(msg.text, bytes) else msg.text)
+        send(msg, to)
+
+    companion.router.send = record
+    sonar, client = loop.runner.sonar, companion.sonar
+    try:
+        loop.start_auto()
+        while loop.runner.sim.t_s < 30.0:
+            loop.tick()
+            companion.spin_once(idle_s=0.0)
+        assert client is not None and client.answered_s is not None and loop.app.core.mode == Mode.AUTO
+        seq = loop.app.missions.current_seq
+        last = client.answered_s
+        sonar.close()
+        held = None
+        while loop.runner.sim.t_s < last + 5.0:
+            loop.tick()
+            companion.spin_once(idle_s=0.0)
+            if held is None and loop.app.core.mode == Mode.POSHOLD:
+                held = loop.runner.sim.t_s
+        assert held is not None and 2.0 < held - last <= 3.0, (held, last)
+        assert "Sonar lost: no echo 2 s, FC to POSHOLD" in said, said
+        sonar.open()
+        # The request outstanding is asked again after its 1 s of wall time, which lockstep outruns.
+        end = time.monotonic() + 10.0
+        while loop.app.core.mode != Mode.AUTO:
+            assert time.monotonic() < end, said
+            loop.tick()
+            companion.spin_once(idle_s=0.0)
+        assert loop.app.missions.current_seq == seq and loop.app.core.armed
+        assert f"Sonar back: FC to AUTO at item {seq}" in said, said
+        assert companion.takeover.stage == Stage.WATCHING and not companion.takeover.stand_down
+        assert companion.config.avoidance.enabled and companion.faults == 0
+    finally:
+        companion.close()
+        loop.close()

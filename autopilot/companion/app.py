@@ -20,6 +20,7 @@ from autopilot.avoidance.types import Command
 from autopilot.companion.core import SHADOW_PERIOD_S, STREAMS_HZ, CompanionCore
 from autopilot.companion.fc_view import FcView
 from autopilot.companion.mission_download import MissionDownload
+from autopilot.companion.sonar_failsafe import CompanionSonarFailsafe
 from autopilot.companion.takeover import FLYING, Stage, Takeover
 from autopilot.config import AutopilotConfig
 from autopilot.link import Router, message_id
@@ -51,6 +52,7 @@ class CompanionApp:
     core: CompanionCore = field(init=False)
     download: MissionDownload = field(init=False)
     sonar_front: SonarFront = field(init=False)
+    sonar_fs: CompanionSonarFailsafe = field(init=False)
     rejected: Counter[str] = field(default_factory=Counter)
     faults: int = 0  # passes of the loop that raised
     _planner: PlanWorker | None = None
@@ -74,6 +76,7 @@ class CompanionApp:
         self.core = CompanionCore(self.config.core_params(), view, takeover, c.component_id)
         self.download = MissionDownload(c.fc_system_id, c.fc_component_id)
         self.sonar_front = SonarFront(Tracker(self.config.tracker), self.sonar, self.contact_log)
+        self.sonar_fs = CompanionSonarFailsafe(view=view, takeover=takeover)
         if self.config.avoidance.background_planning:
             self._planner = PlanWorker()
             self.shadow.avoidance.plan_in_background()
@@ -119,6 +122,7 @@ class CompanionApp:
             self.sonar_front.step(own, self.shadow, self.config.sonar, self._reject)
             if self.sonar_front.swept != swept:
                 self._sweep_end_s = now
+            self._check_sonar(own)
             if now >= self._next_cycle_s:
                 self._next_cycle_s = now + SHADOW_PERIOD_S
                 self._cycle(own, now)
@@ -145,6 +149,15 @@ class CompanionApp:
         finally:
             service.stopping()
             service.close()
+
+    def _check_sonar(self, own: OwnShip) -> None:
+        """The sonar-loss failsafe, on the FC's clock as the sonar's answers are stamped."""
+        if self.sonar is None:
+            return
+        fs, p = self.sonar_fs, self.config.sonar_failsafe
+        if fs.check(own.stamp_s, self.sonar.answered_s, self.shadow, p):
+            self.sonar_front.drop_contacts(self.shadow)
+        self._to_fc(fs.take_outbox())
 
     def _reject(self, reason: str) -> None:
         self.rejected[reason] += 1

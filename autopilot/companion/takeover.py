@@ -33,6 +33,14 @@ class Stage(StrEnum):
 FLYING = frozenset({Stage.TAKING, Stage.AVOIDING, Stage.HANDING_BACK})  # the companion has the FC
 
 
+def mode_command(view: FcView, mode: Mode) -> mavlink.MAVLink_command_long_message:
+    """DO_SET_MODE for the FC, in ArduSub's custom modes."""
+    flag = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    return mavlink.MAVLink_command_long_message(
+        view.system_id, view.component_id, mavlink.MAV_CMD_DO_SET_MODE, 0, flag, int(mode), 0, 0, 0, 0, 0
+    )
+
+
 @dataclass
 class Takeover:
     setpoint_period_s: float = 0.1
@@ -55,19 +63,7 @@ class Takeover:
 
     def _mode(self, view: FcView, mode: Mode, now_s: float) -> Any:
         self._asked_s, self._requests, self._asked_mode = view.fc_time(now_s), self._requests + 1, mode
-        return mavlink.MAVLink_command_long_message(
-            view.system_id,
-            view.component_id,
-            mavlink.MAV_CMD_DO_SET_MODE,
-            0,
-            mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-            int(mode),
-            0,
-            0,
-            0,
-            0,
-            0,
-        )
+        return mode_command(view, mode)
 
     def _ask_again(self, view: FcView, mode: Mode, now_s: float) -> list[Any]:
         """The mode asked for, again after ``mode_retry_s`` of the FC's time (a busy FC, or a slowed
@@ -127,6 +123,14 @@ class Takeover:
         if not self._holding:
             self._holding = True
             self._announce("Avoidance: no position, FC left to hold", mavlink.MAV_SEVERITY_WARNING)
+
+    def suspend(self, why: str) -> None:
+        """Another rule of ours takes the FC (the sonar-loss failsafe): no more setpoints, and its
+        mode change is not taken for the operator's; watching again, not stood down."""
+        self._asked_mode = None  # the FC's next acknowledgement answers the other rule's request
+        if self.flying:
+            self.stage, self._requests = Stage.WATCHING, 0
+            self._announce(f"Avoidance: {why}", mavlink.MAV_SEVERITY_WARNING)
 
     def re_enable(self) -> None:
         if self.stage == Stage.STOOD_DOWN:
