@@ -151,6 +151,7 @@ MAX_STREAM_HZ = 50.0  # GCS_MAVLINK::handle_request_data_stream caps a stream at
 DATA_STREAMS: dict[int, tuple[str, ...]] = {
     mavlink.MAV_DATA_STREAM_EXTENDED_STATUS: (
         "SYS_STATUS",
+        "BATTERY_STATUS",
         "NAV_CONTROLLER_OUTPUT",
         "MISSION_CURRENT",
         "POSITION_TARGET_LOCAL_NED",
@@ -171,6 +172,7 @@ DATA_STREAMS[mavlink.MAV_DATA_STREAM_ALL] = tuple(n for g in DATA_STREAMS.values
 DEFAULT_RATES_HZ: dict[str, float] = {
     "HEARTBEAT": 1.0,
     "SYS_STATUS": 1.0,
+    "BATTERY_STATUS": 1.0,
     "ATTITUDE": 10.0,
     "LOCAL_POSITION_NED": 5.0,
     "GLOBAL_POSITION_INT": 5.0,

@@ -129,6 +129,27 @@ PARAMS: tuple[ParamSpec, ...] = (
         2,
         "batt low: 0 none, 1 warn, 2 disarm",
     ),
+    ParamSpec(
+        "BATT_CAPACITY", "battery_failsafe", "capacity_mah", REAL32, 0, 1e6, "pack capacity, mAh (0: unknown)"
+    ),
+    ParamSpec(
+        "BATT_LOW_MAH", "battery_failsafe", "low_mah", REAL32, 0, 1e6, "battery low below, mAh left (0: off)"
+    ),
+    ParamSpec(
+        "BATT_CRT_VOLT", "battery_failsafe", "crt_volt", REAL32, 0, 100, "battery critical below, V (0: off)"
+    ),
+    ParamSpec(
+        "BATT_CRT_MAH", "battery_failsafe", "crt_mah", REAL32, 0, 1e6, "batt critical below, mAh (0: off)"
+    ),
+    ParamSpec(
+        "BATT_FS_CRT_ACT",
+        "battery_failsafe",
+        "fs_crt_act",
+        INT32,
+        0,
+        2,
+        "batt critical: 0 none, 1 warn, 2 disarm",
+    ),
     ParamSpec("FS_AHRS_TIMEOUT", "can", "ahrs_timeout_s", REAL32, 0.05, 10, "no AHRS: stop thrusters, s"),
     ParamSpec(
         "NAV_DVL_TIMEOUT", "navigation", "max_dvl_age_s", REAL32, 0.1, 30, "no DVL: position unhealthy, s"

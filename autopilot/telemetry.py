@@ -1,7 +1,4 @@
-"""Vehicle state -> MAVLink messages for ground stations (ArduSub-compatible identity).
-
-Pure builders: each takes the state it reports and returns a pymavlink message object.
-"""
+"""Vehicle state -> MAVLink messages for ground stations (ArduSub's identity), by pure builders."""
 
 from __future__ import annotations
 
@@ -15,7 +12,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from autopilot.avoidance.params import AvoidanceParams
 from autopilot.avoidance.threats import inflated_m
 from autopilot.avoidance.types import Command, Phase
-from autopilot.battery_failsafe import BatteryReading
+from autopilot.battery_failsafe import BatteryReading, battery_status
 from autopilot.mission import Origin
 from autopilot.modes import MODES, Mode
 from autopilot.vehicle import CycleOutput, VehicleCore
@@ -371,6 +368,7 @@ STREAMS: dict[str, tuple[bool, Callable[[Snapshot], Any]]] = {
         False,
         lambda s: sys_status(s.health(), s.load_fraction, s.drop_rate_comm, s.errors_comm),
     ),
+    "BATTERY_STATUS": (False, lambda s: battery_status(s.health().battery)),
     "AUTOPILOT_VERSION": (False, lambda s: autopilot_version(s.system_id)),
     "HOME_POSITION": (False, lambda s: home_position(s.origin)),
     "MISSION_CURRENT": (False, lambda s: s.mission_current()),

@@ -13,7 +13,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot import telemetry
-from autopilot.battery_failsafe import BatteryFailsafeParams, BatteryMonitor
+from autopilot.battery_failsafe import BatteryFailsafeParams, BatteryMonitor, battery_status
 from autopilot.commands import command_long
 from autopilot.config import AutopilotConfig
 from autopilot.params import PARAMS
@@ -59,7 +59,7 @@ def test_a_reading_below_the_voltage_for_the_timer_is_low_once_and_act_2_disarms
     assert not mon.low and core.armed  # 9 s below
     at(116.0, 44.5)
     assert mon.low and not core.armed
-    assert texts(core)[-1] == "Battery 1 is low 44.50V, disarmed"
+    assert texts(core)[-2:] == ["Battery 1 is low 44.50V used 44 mAh", "Disarmed"]  # 16 s at 10 A
     at(130.0, 44.0)
     assert texts(core) == []  # said once; the failsafe does not clear, as ArduPilot's
 
@@ -75,7 +75,7 @@ def test_off_by_default_warn_only_keeps_flying_and_bad_readings_are_dropped():
     mon = BatteryMonitor()
     mon.on_info(info(40.0), 0.0)
     mon.check(0.0, core, BatteryFailsafeParams(low_volt=45.0, low_timer_s=0.0, fs_low_act=1))
-    assert mon.low and core.armed and texts(core)[-1] == "Battery 1 is low 40.00V"
+    assert mon.low and core.armed and texts(core)[-1] == "Battery 1 is low 40.00V used 0 mAh"
 
 
 def test_sys_status_says_the_battery_or_unknown_never_a_made_up_value():
@@ -130,6 +130,10 @@ def test_in_process_the_sitl_pack_runs_low_and_the_autopilot_disarms_within_the_
         status = telemetry.sys_status(loop.app._health(), 0.0)
         assert status.voltage_battery < 45000
         assert not status.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+        # BATTERY_STATUS, the stream a ground station reads: the charge used, and the state low.
+        report = loop.app._build("BATTERY_STATUS")
+        assert report.charge_state == mavlink.MAV_BATTERY_CHARGE_STATE_LOW and report.current_consumed > 0
+        assert report.voltages[0] == round(loop.app._health().battery.voltage_v * 1000)
     finally:
         loop.close()
 
@@ -146,3 +150,93 @@ def test_arming_is_refused_once_the_battery_is_low():
     assert ack.result == mavlink.MAV_RESULT_DENIED and not core.armed
     assert "Arm: battery low" in texts(core)
     assert mon.arming_block(BatteryFailsafeParams(low_volt=45.0, fs_low_act=0)) is None  # no action
+
+
+def test_the_charge_used_is_the_current_integrated_between_readings():
+    mon = BatteryMonitor()
+    mon.on_info(info(50.0, current=float("nan")), 0.0)
+    assert mon.consumed_mah is None  # no current measured: unknown, not zero
+    for t in range(1, 11):  # 36 A for 9 s of readings: 90 mAh
+        mon.on_info(info(50.0, current=36.0), float(t))
+    assert mon.consumed_mah == pytest.approx(90.0)
+    mon.on_info(info(50.0, current=36.0), 30.0)  # a 20 s gap (stale): not guessed at
+    mon.on_info(info(50.0, current=float("inf")), 31.0)  # an impossible current: not counted
+    mon.on_info(info(50.0, current=72.0), 32.0)
+    assert mon.consumed_mah == pytest.approx(90.0)
+    mon.on_info(info(50.0, current=36.0), 33.0)  # trapezoid of 72 A and 36 A over 1 s
+    assert mon.consumed_mah == pytest.approx(90.0 + 15.0)
+    assert mon.fresh(33.0).consumed_mah == pytest.approx(105.0)
+
+
+def test_capacity_left_below_low_mah_is_low_then_below_crt_mah_critical_which_disarms():
+    core, mon = in_auto(), BatteryMonitor()
+    p = BatteryFailsafeParams(capacity_mah=1000.0, low_mah=300.0, crt_mah=100.0, fs_low_act=1, fs_crt_act=2)
+    said_at, said = {}, []
+    for t in range(0, 101):  # 36 A: 10 mAh a second
+        mon.on_info(info(50.0, current=36.0), float(t))
+        mon.check(float(t), core, p)
+        for text in texts(core):
+            said.append(text)
+            said_at.setdefault(text.split(" 50.00V")[0], t)
+    assert said_at["Battery 1 is low"] == 71  # 710 mAh used: 290 left
+    assert said_at["Battery 1 is critical"] == 91
+    assert mon.low and mon.critical and not core.armed
+    assert "Battery 1 is low 50.00V used 710 mAh" in said
+    assert said[-2:] == ["Battery 1 is critical 50.00V used 910 mAh", "Disarmed"]
+    core2 = in_auto()
+    core2.arm(False)
+    core2.arming_check = lambda: mon.arming_block(BatteryFailsafeParams(fs_crt_act=1))
+    (ack,) = core2.handle(command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1), 101.0)
+    assert ack.result == mavlink.MAV_RESULT_DENIED
+
+
+def test_critical_voltage_after_low_and_mah_thresholds_need_a_capacity_above_them():
+    core, mon = in_auto(), BatteryMonitor()
+    p = BatteryFailsafeParams(low_volt=45.0, crt_volt=42.0, low_timer_s=2.0, fs_low_act=1, fs_crt_act=2)
+    for t, v in ((0, 44.0), (1, 44.0), (2, 44.0), (3, 41.0), (4, 41.0), (5, 41.0)):
+        mon.on_info(info(v, current=0.0), float(t))
+        mon.check(float(t), core, p)
+    assert [x.split("V")[0] for x in texts(core) if x.startswith("Battery")] == [
+        "Battery 1 is low 44.00",
+        "Battery 1 is critical 41.00",
+    ]
+    assert not core.armed
+    # No capacity (0) or one below the threshold: the mAh failsafes stay off, however much is used.
+    for capacity in (0.0, 200.0):
+        mon = BatteryMonitor(consumed_mah=10_000.0)
+        mon.on_info(info(50.0), 0.0)
+        mon.check(0.0, in_auto(), BatteryFailsafeParams(capacity_mah=capacity, low_mah=300.0))
+        assert not mon.low
+
+
+def test_thresholds_are_checked_as_ardupilot_checks_them():
+    for bad in (
+        BatteryFailsafeParams(low_volt=45.0, crt_volt=45.0),
+        BatteryFailsafeParams(low_mah=100.0, crt_mah=200.0),
+        BatteryFailsafeParams(fs_crt_act=3),
+        BatteryFailsafeParams(fs_crt_act=7),
+        BatteryFailsafeParams(capacity_mah=-1.0),
+    ):
+        with pytest.raises(ValueError):
+            bad.validate()
+    BatteryFailsafeParams(
+        low_volt=45.0, crt_volt=42.0, capacity_mah=20_000, low_mah=3000, crt_mah=1000
+    ).validate()
+
+
+def test_battery_status_reports_the_pack_as_ardupilot_does():
+    assert battery_status(None) is None
+    mon = BatteryMonitor()
+    mon.on_info(info(48.3, current=12.5, soc=61), 0.0)
+    mon.on_info(info(48.3, current=12.5, soc=61), 1.0)
+    msg = battery_status(mon.fresh(1.0))
+    assert list(msg.voltages) == [48300] + [0xFFFF] * 9
+    assert msg.current_battery == 1250 and msg.current_consumed == 3 and msg.battery_remaining == 61
+    assert msg.charge_state == mavlink.MAV_BATTERY_CHARGE_STATE_OK and msg.energy_consumed == -1
+    mon.low = True
+    assert battery_status(mon.fresh(1.0)).charge_state == mavlink.MAV_BATTERY_CHARGE_STATE_LOW
+    mon.critical = True
+    assert battery_status(mon.fresh(1.0)).charge_state == mavlink.MAV_BATTERY_CHARGE_STATE_CRITICAL
+    tx = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    (back,) = mavlink.MAVLink(None).parse_buffer(msg.pack(tx))  # it packs: every field in its range
+    assert back.get_type() == "BATTERY_STATUS"
