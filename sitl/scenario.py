@@ -93,10 +93,18 @@ class SonarSpec:
     reverberation_level: float = 10.0  # mean background intensity in counts (0-255)
     contact_level: float = 120.0  # mean echo of a -10 dB target after the sonar's TVG, counts
     speed_of_sound_mps: float = 1500.0
+    off_at_s: float = -1.0  # fault: the sonar stops answering here (its socket closed); -1 never
+    off_for_s: float = 10.0  # and answers again, on the same port, this much later
 
     def validate(self) -> None:
         if not 0.5 <= self.beam_deg <= 20 or self.speed_of_sound_mps <= 0:
             raise ValueError("beam_deg in [0.5, 20] and a positive speed of sound")
+        if self.off_for_s < 0:
+            raise ValueError("sonar off_for_s must not be negative")
+
+    def silent_at(self, t_s: float) -> bool:
+        """Whether the fault has the sonar silent at simulated time ``t_s``."""
+        return 0.0 <= self.off_at_s <= t_s < self.off_at_s + self.off_for_s
 
 
 @dataclass(frozen=True)

@@ -200,6 +200,7 @@ class SitlRunner:
     ticks: int = 0
     nodes: SitlNodes = field(init=False)
     _absent: bool = True
+    _sonar_silent: bool = False  # the scenario's sonar outage under way
 
     def __post_init__(self) -> None:
         # Each device is its own DroneCAN node on the one bus.
@@ -248,6 +249,13 @@ class SitlRunner:
         if sim.battery is not None and self._every(sim.battery.spec.rate_hz):
             self.nodes.broadcast_battery(sim.battery.info())
         if self.sonar is not None:
+            silent = sim.scenario.sensors.sonar.silent_at(sim.t_s)
+            if silent != self._sonar_silent:  # the scenario's outage begins or ends
+                self._sonar_silent = silent
+                if silent:
+                    self.sonar.close()
+                else:
+                    self.sonar.open()
             self.sonar.serve(sim.t_s, sim.x[0:3].copy(), sim.contacts())
         # The AHRS frame goes last: in lockstep it is the autopilot's cue to compute this tick's command.
         self._cue()

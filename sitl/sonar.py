@@ -136,6 +136,10 @@ class SonarServer:
         self._bound_port = int(s.getsockname()[1])
 
     @property
+    def is_open(self) -> bool:
+        return self._sock is not None
+
+    @property
     def port(self) -> int:
         assert self._sock is not None
         return int(self._sock.getsockname()[1])

@@ -82,3 +82,30 @@ def test_sweeps_whose_beams_were_given_up_count_no_misses(tmp_path):
         assert loop.app.rejected.get("sweep_unanswered", 0) >= 3  # the one under way was half answered
     finally:
         loop.close()
+
+
+def test_the_scenarios_sonar_outage_closes_and_reopens_the_sitls_sonar_on_its_port(tmp_path):
+    """The fault the vcan0 test injects from the scenario (the SITL a process of its own there)."""
+    scenario = Scenario.load(packaged_scenario("p1"))
+    sonar_spec = replace(scenario.sensors.sonar, off_at_s=20.0, off_for_s=5.0)
+    scenario = replace(scenario, sensors=replace(scenario.sensors, sonar=sonar_spec))
+    loop = InProcessLoop(scenario, AutopilotConfig(), state_dir=tmp_path)
+    heard = _heard(loop)
+    try:
+        port = loop.runner.sonar.port
+        loop.start_auto()
+        loop.run_until(19.9)
+        assert loop.runner.sonar.is_open
+        loop.run_until(20.1)
+        assert not loop.runner.sonar.is_open
+        loop.run_until(24.9)
+        texts = [t for _, t in heard]
+        assert "Sonar lost: no echo 2 s, stopping (0.0 m/s)" in texts, texts
+        loop.run_until(25.1)
+        assert loop.runner.sonar.is_open and loop.runner.sonar.port == port
+        end = time.monotonic() + 5.0
+        while "Sonar back: speed 1.0 m/s again" not in [t for _, t in heard]:
+            assert time.monotonic() < end, [t for _, t in heard]
+            loop.tick()
+    finally:
+        loop.close()
