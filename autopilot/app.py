@@ -20,8 +20,7 @@ import dronecan
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot import mission as missions
-from autopilot import params as parameters
-from autopilot import telemetry
+from autopilot import state_files, telemetry
 from autopilot.battery_failsafe import BatteryMonitor
 from autopilot.bus_node import BusNode
 from autopilot.config import AutopilotConfig
@@ -111,9 +110,7 @@ class AutopilotApp(MavlinkIn):
 
     def __post_init__(self) -> None:
         self._defaults = self.config
-        if self.state_dir is not None:
-            stored = parameters.load_overrides(self.state_dir / "params.toml")
-            self.config = parameters.apply_overrides(self.config, stored, str(self.state_dir / "params.toml"))
+        self.config, damaged = state_files.stored_params(self.config, self.state_dir)
         self.core = VehicleCore(self.config.core_params(), [])
         self.bus = BusNode(self.can_port, self.config.can, self.state_dir)
         self.bus.serve_restart(lambda: self.core.armed)
@@ -130,7 +127,10 @@ class AutopilotApp(MavlinkIn):
         self.missions = MissionServer(
             origin, ids.system_id, ids.component_id, self.config.mission.max_distance_m
         )
-        stored_items = missions.load(self._mission_path) if self.state_dir is not None else []
+        stored_items, bad_mission = state_files.stored_mission(self._mission_path if self.state_dir else None)
+        self.gcs.greeting = damaged + bad_mission  # said now, and again to the first ground station
+        for text in self.gcs.greeting:
+            self.core.announce(text, mavlink.MAV_SEVERITY_CRITICAL)
         if self.config.mission.track and (self.track_forced or not stored_items):
             self.missions.items = missions.track_items(list(self.config.mission.track), origin)
             self._persist_mission()

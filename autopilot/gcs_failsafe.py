@@ -9,7 +9,7 @@ its return is announced and changes no mode: the vehicle does not go back to wha
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -46,12 +46,16 @@ class GcsFailsafe:
 
     heard_s: float | None = None  # the last ground-station heartbeat
     lost: bool = False
+    greeting: list[str] = field(default_factory=list)  # CRITICAL texts for the first station heard
     _warned_s: float = -math.inf
 
     def heard(self, msg: Any, now_s: float, commanders: Commanders, core: VehicleCore) -> None:
         """A message that reached the vehicle; only a ground station's HEARTBEAT counts."""
         if msg.get_type() != "HEARTBEAT" or not commanders.is_ground_station(msg.get_srcSystem()):
             return
+        if self.heard_s is None:
+            for text in self.greeting:
+                core.announce(text, mavlink.MAV_SEVERITY_CRITICAL)
         self.heard_s = now_s
         if self.lost:
             self.lost = False

@@ -198,10 +198,8 @@ def save(path: Path, items: list[MissionItem]) -> None:
     durable_write(path, "\n".join(lines) + "\n")
 
 
-def load(path: Path) -> list[MissionItem]:
-    """Items from a QGC WPL 110 file; an unreadable file is logged and gives an empty mission."""
-    if not path.exists():
-        return []
+def read(path: Path) -> list[MissionItem]:
+    """Items from a QGC WPL 110 file; raises :class:`MissionError` for one that is damaged."""
     try:
         lines = path.read_text().splitlines()
         if not lines or not lines[0].startswith("QGC WPL 110"):
@@ -233,7 +231,17 @@ def load(path: Path) -> list[MissionItem]:
         if [i.seq for i in items] != list(range(len(items))):
             raise ValueError("sequence numbers are not 0..N-1")
         return items
-    except (ValueError, IndexError, MissionError) as err:
+    except (ValueError, IndexError) as err:  # a bad number, a short line, not UTF-8, a bad item
+        raise MissionError(mavlink.MAV_MISSION_INVALID, str(err)) from err
+
+
+def load(path: Path) -> list[MissionItem]:
+    """Items from a QGC WPL 110 file; an unreadable file is logged and gives an empty mission."""
+    if not path.exists():
+        return []
+    try:
+        return read(path)
+    except MissionError as err:
         log.error("stored mission %s unusable (%s): starting with none", path, err)
         return []
 

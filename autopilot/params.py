@@ -230,13 +230,16 @@ def with_value(config: Any, spec: ParamSpec, value: float) -> Any:
 
 
 def load_overrides(path: Path) -> dict[str, float]:
+    """The stored parameters; an empty file is damage too (a durable write leaves it old or new)."""
     if not path.exists():
         return {}
     try:
-        with open(path, "rb") as f:
-            data = tomllib.load(f)
-    except (OSError, tomllib.TOMLDecodeError) as err:
+        raw = path.read_bytes()
+        data = tomllib.loads(raw.decode("utf-8"))
+    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise ConfigError(f"{path}: stored parameters unreadable: {err}") from err
+    if not raw.strip():
+        raise ConfigError(f"{path}: stored parameters empty")
     table = data.get("params", {})
     if not isinstance(table, dict):
         raise ConfigError(f"{path}: [params] must be a table")

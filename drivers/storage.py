@@ -20,3 +20,15 @@ def durable_write(path: Path, text: str) -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
+
+
+def set_aside(path: Path) -> Path:
+    """Rename a damaged state file out of the way (``NAME.corrupt``, ``NAME.corrupt.1``, ...), kept for
+    a look; returns its new path."""
+    aside = path.with_name(path.name + ".corrupt")
+    n = 0
+    while aside.exists():
+        n += 1
+        aside = path.with_name(f"{path.name}.corrupt.{n}")
+    os.replace(path, aside)
+    return aside
