@@ -1,8 +1,9 @@
 """Issue 28's faults over vcan0 in one run, the SITL and the autopilot two processes, the test a ground
 station on 127.0.0.1: the sonar stopped and restarted, the AHRS clock reset and a DVL report stamped in
 the future (the three from the scenario, in the SITL's process), the ground station's heartbeat stopped
-and restarted, and a 3 s stall of the autopilot (SIGSTOP). Each with its action within its time, the
-processes alive, and the vehicle flying its mission on after each."""
+and restarted, a 3 s stall of the autopilot (SIGSTOP; there is no systemd here, whose WatchdogSec=2
+would restart it disarmed), and a corrupt parameter file at a restart. Each with its action within
+its time, the processes alive, and the vehicle flying its mission on after each."""
 
 from __future__ import annotations
 
@@ -65,10 +66,11 @@ def texts_since(gcs: GroundStation, mark: int) -> list[str]:
     return [m.text for m in gcs.seen[mark:] if m.get_type() == "STATUSTEXT"]
 
 
-def said(gcs: GroundStation, start: str, timeout_s: float) -> Any:
-    """The next STATUSTEXT beginning ``start``; on a timeout, the texts that did come."""
+def said(gcs: GroundStation, start: str, timeout_s: float, since: int | None = None) -> Any:
+    """The next STATUSTEXT beginning ``start`` (after index ``since`` of what the station has seen);
+    on a timeout, the texts that did come."""
     try:
-        return gcs.wait_for("STATUSTEXT", timeout_s, lambda m: m.text.startswith(start))
+        return gcs.wait_for("STATUSTEXT", timeout_s, lambda m: m.text.startswith(start), since=since)
     except TimeoutError:
         raise AssertionError(f"no {start!r}; said: {texts_since(gcs, 0)}") from None
 
@@ -151,6 +153,18 @@ def test_faults_over_vcan0_each_acted_on_in_time_and_the_mission_flown_on(stack_
         gcs.drain()
         hb = [m for m in gcs.seen if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1][-1]
         assert hb.custom_mode == Mode.AUTO and hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+
+        # A corrupt state file: the autopilot stopped, its params.toml made garbage, started again.
+        stack.autopilot.terminate()
+        stack.autopilot.wait(timeout=20)
+        params = stack.workdir / "state" / "params.toml"
+        params.write_bytes(b"\xff\xfe[params]\nAVD_DB = ")
+        mark = len(gcs.seen)
+        stack.start_autopilot()
+        hb = gcs.connect(timeout_s=120)  # MAVLink up: it answers the ground station
+        said(gcs, "params.toml damaged: set aside, defaults in use", 10, since=mark)
+        assert not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        assert (params.parent / "params.toml.corrupt").exists() and stack.autopilot.poll() is None
     finally:
         beats.stop.set()
         beats.join()
