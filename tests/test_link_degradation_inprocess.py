@@ -6,61 +6,18 @@ nothing fails."""
 from __future__ import annotations
 
 import dataclasses
-import heapq
 import itertools
-import random
-import socket
-import threading
 import time
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.config import AutopilotConfig
 from autopilot.gcs_failsafe import GcsFailsafeParams
-from ukwial.stack import free_port
+from ukwial.lab.lossy_relay import LossyRelay
 
 from .test_mavlink_inprocess import Session
 
 LOSS, JITTER_S, TIMEOUT_S = 0.3, 0.15, 3.0
-
-
-class LossyRelay(threading.Thread):
-    """Ground station <-> relay port <-> vehicle port, each datagram lost with ``LOSS`` or delayed."""
-
-    def __init__(self, vehicle_port: int, seed: int) -> None:
-        super().__init__(daemon=True)
-        self.port = free_port()
-        self.vehicle = ("127.0.0.1", vehicle_port)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", self.port))
-        self.sock.settimeout(0.005)
-        self.rng = random.Random(seed)
-        self.gcs: tuple[str, int] | None = None
-        self.delivered_heartbeats: list[float] = []  # monotonic, when handed to the vehicle
-        self.stop = threading.Event()
-        self._queue: list[tuple[float, int, bytes, tuple[str, int]]] = []
-        self._n = 0
-
-    def run(self) -> None:
-        while not self.stop.is_set():
-            try:
-                data, addr = self.sock.recvfrom(65535)
-            except TimeoutError:
-                data = None
-            now = time.monotonic()
-            if data is not None:
-                to_vehicle = addr != self.vehicle
-                if to_vehicle:
-                    self.gcs = addr
-                target = self.vehicle if to_vehicle else self.gcs
-                if target is not None and self.rng.random() >= LOSS:
-                    self._n += 1
-                    heapq.heappush(self._queue, (now + self.rng.uniform(0, JITTER_S), self._n, data, target))
-            while self._queue and self._queue[0][0] <= now:
-                _, _, data, target = heapq.heappop(self._queue)
-                if target == self.vehicle and data[7:10] == b"\0\0\0":  # HEARTBEAT's id
-                    self.delivered_heartbeats.append(time.monotonic())
-                self.sock.sendto(data, target)
 
 
 def test_c11_a_lossy_link_gives_no_false_gcs_loss_and_its_loss_is_reported(tmp_path, monkeypatch):
@@ -69,7 +26,7 @@ def test_c11_a_lossy_link_gives_no_false_gcs_loss_and_its_loss_is_reported(tmp_p
     )
     monkeypatch.setattr("tests.test_mavlink_inprocess.AutopilotConfig", lambda: config)
     s = Session(tmp_path)
-    relay = LossyRelay(s.port, seed=11)
+    relay = LossyRelay(s.port, loss=LOSS, jitter_s=JITTER_S, seed=11)
     relay.start()
     s.gcs.port = relay.port  # the ground station now talks through the relay
     declared: list[float] = []
@@ -110,7 +67,5 @@ def test_c11_a_lossy_link_gives_no_false_gcs_loss_and_its_loss_is_reported(tmp_p
         assert drop_rates and all(1500 <= r <= 4500 for r in drop_rates), sorted(set(drop_rates))
         assert app.faults == {} and not s.loop.app.core.armed
     finally:
-        relay.stop.set()
-        relay.join()
-        relay.sock.close()
+        relay.close()
         s.close()

@@ -252,6 +252,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
         run_flood_bench(Path(args.out), seconds=args.seconds)
         return 0
+    if args.what == "lossylink":
+        from ukwial.lab.bench_lossy_link import run_lossy_link
+
+        run_lossy_link(Path(args.out), seconds=args.seconds)
+        return 0
     if args.what == "linkflood":
         from ukwial.lab.bench_link_flood import run_link_flood_bench
 
@@ -393,6 +398,7 @@ def parser() -> argparse.ArgumentParser:
             "fuzz",
             "flood",
             "linkflood",
+            "lossylink",
             "soak",
         ],
     )
@@ -411,7 +417,10 @@ def parser() -> argparse.ArgumentParser:
         "--rates", default="0,1000,4000,8000,16000,32000", help="mavlink: offered msg/s, comma-separated"
     )
     b.add_argument(
-        "--seconds", type=float, default=6.0, help="mavlink, flood, linkflood: wall seconds per row"
+        "--seconds",
+        type=float,
+        default=6.0,
+        help="mavlink, flood, linkflood: wall seconds per row; lossylink: in all",
     )
     b.add_argument("--signing", action="store_true", help="mavlink: signing off and on, side by side")
     b.set_defaults(func=_cmd_bench)
