@@ -17,3 +17,16 @@ def test_random_bytes_at_1_mb_s_on_the_mavlink_port_execute_nothing():
     flooded = [r for r in rows if r["flood"] != "quiet"]
     assert all(r["sent_mbps"] > 0.5 for r in flooded)
     assert all(r["dropped"].get("bad_data", 0) > 0 for r in flooded)  # the bytes were read and refused
+
+
+def test_random_bytes_at_115200_baud_on_a_serial_link_execute_nothing(tmp_path):
+    from ukwial.lab.bench_serial_flood import serial_rows
+
+    key = tmp_path / "key"
+    key.write_text(bytes(range(40, 72)).hex())
+    rows = serial_rows(True, 2.0, key)
+    assert [r["flood"] for r in rows] == ["quiet", "random at 115200"]
+    for r in rows:
+        assert r["flood_frames_decoded"] == 0 and r["mode_kept"] and r["faults"] == {}, r
+        assert r["heartbeat_hz"] > 0  # the vehicle's heartbeat came through the pseudo-terminal
+    assert rows[1]["sent_kbps"] > 5 and rows[1]["dropped"].get("bad_data", 0) > 0

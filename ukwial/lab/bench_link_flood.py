@@ -26,6 +26,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from drivers import strict_json
 from ukwial.gcs import GroundStation
 from ukwial.lab.bench_flood import cycle_figures, flood_process, flying
+from ukwial.lab.bench_serial_flood import serial_rows
 from ukwial.stack import free_port
 
 RATE_BPS = 1e6
@@ -102,6 +103,7 @@ def _case(signing: bool, seconds: float) -> list[dict[str, Any]]:
                     rows.append(
                         {
                             "signing": signing,
+                            "link": "udp",
                             "flood": name,
                             "sent_mbps": round(sent["sent_mbps"], 2) if size else 0.0,
                             "heartbeat_hz": round(beats / elapsed, 3),
@@ -131,6 +133,10 @@ def _case(signing: bool, seconds: float) -> list[dict[str, Any]]:
 def run_link_flood_bench(out: Path, *, seconds: float = 60.0) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     rows = _case(False, seconds) + _case(True, seconds)
+    with tempfile.TemporaryDirectory() as tmp:
+        key_file = Path(tmp) / "key"
+        key_file.write_text(KEY.hex())
+        rows += serial_rows(False, seconds, key_file) + serial_rows(True, seconds, key_file)
     flooded = [r for r in rows if r["flood"] != "quiet"]
     result = {
         "rows": rows,
@@ -141,10 +147,13 @@ def run_link_flood_bench(out: Path, *, seconds: float = 60.0) -> dict[str, Any]:
             max(r["heartbeat_hz"] for r in flooded),
         ],
         "late_fraction_max_flooded": max(r["late_fraction"] for r in flooded),
-        "miss_fraction_max_flooded": max(r["miss_fraction"] for r in flooded),
-        "miss_fraction_max_quiet": max(r["miss_fraction"] for r in rows if r["flood"] == "quiet"),
+        # The work per sample is timed on the UDP rows (the serial rows give the intervals only).
+        "miss_fraction_max_flooded": max(r["miss_fraction"] for r in flooded if r["link"] == "udp"),
+        "miss_fraction_max_quiet": max(
+            r["miss_fraction"] for r in rows if r["flood"] == "quiet" and r["link"] == "udp"
+        ),
         "flood_frames_decoded": sum(r["flood_frames_decoded"] for r in flooded),
-        "replies_to_flood": sum(sum(r["replies"].values()) for r in flooded),
+        "replies_to_flood": sum(sum(r.get("replies", {}).values()) for r in flooded),
     }
     (out / "linkflood.json").write_text(strict_json.dumps(result, indent=2) + "\n")
     print(
