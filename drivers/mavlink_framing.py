@@ -9,9 +9,10 @@ decoded (header, CRC, fields) by pymavlink's own ``MAVLink.decode``. A candidate
 MAVLink 2 does not define, or whose message id our dialect lacks, is abandoned before decoding.
 
 For a stream (TCP, serial) a frame may arrive in pieces; a partial frame that has waited ``stale_s``
-with nothing decoded is taken for a false start and backtracked too, so a bad length field cannot hold
-the stream's frames back. A datagram carries whole frames: what is left at its end is searched and
-then forgotten, never joined to the next datagram.
+with nothing decoded, and that the next bytes still do not complete, is taken for a false start and
+backtracked too, so a bad length field cannot hold the stream's frames back, while a late tail (a
+reader descheduled between two reads) still completes its frame. A datagram carries whole frames:
+what is left at its end is searched and then forgotten, never joined to the next datagram.
 """
 
 from __future__ import annotations
@@ -75,12 +76,13 @@ class Framer:
         """The messages ``data`` completes, in order."""
         out: list[mavlink.MAVLink_message] = []
         buf = self._buf
-        skip_first = False
-        if buf and self._waiting_since is not None and now_s - self._waiting_since > self.stale_s:
-            self.dropped["truncated"] += 1
-            skip_first = True
+        stale = bool(buf) and self._waiting_since is not None and now_s - self._waiting_since > self.stale_s
         buf += data
-        rest = self._scan(out, skip_first)
+        rest = self._scan(out, skip_first=False)
+        skip_first = stale and rest == 0 and bool(buf)  # the waiting frame is still not whole
+        if skip_first:
+            self.dropped["truncated"] += 1
+            rest = self._scan(out, skip_first=True)
         del buf[:rest]
         if buf and self.datagrams:
             self.dropped["truncated"] += 1  # its last frame ran past the datagram's end

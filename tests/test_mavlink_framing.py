@@ -134,6 +134,15 @@ def test_a_false_start_at_a_streams_end_gives_way_after_stale_s():
     assert decoded(framer, [frames[2]]) == [frames[2]]
 
 
+def test_a_late_tail_still_completes_its_frame_in_a_stream():
+    # A reader descheduled between two reads of a TCP flood (CI, stop 39) must not lose the frame.
+    frames = stream(3)
+    framer = Framer(stale_s=0.25)
+    assert framer.feed(frames[0] + frames[1][:7], 1.0) and framer.dropped["truncated"] == 0
+    got = framer.feed(frames[1][7:] + frames[2], 2.0)
+    assert [bytes(m.get_msgbuf()) for m in got] == frames[1:] and framer.dropped["truncated"] == 0
+
+
 def test_a_frame_cut_at_a_datagrams_end_never_joins_the_next_datagram():
     frames = stream(4)
     framer = Framer(datagrams=True)
