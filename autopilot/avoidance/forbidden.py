@@ -20,34 +20,73 @@ def cpa_grids(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """CPA, TCPA and 'passes astern' of every contact (rows) for every own course (columns) at one
     speed: eq. (2)'s straight runs, vectorised over contacts and courses at once."""
-    # Component arrays rather than (T, C, 2) stacks: the rollouts call this hundreds of times per
-    # plan on small grids, where numpy's per-call overhead is the cost.
+    pn, pe, vn, ve = contact_rows(threats)
+    cpa, tcpa, rn, re_ = cpa_rows(pn, pe, vn, ve, speed_mps, np.cos(courses), np.sin(courses))
+    # We pass astern when, at CPA, we are behind the contact: (own - contact) . v_j < 0.
+    astern = rn * vn + re_ * ve > 0.0
+    return cpa, tcpa, astern
+
+
+def contact_rows(threats: list[Threat]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Relative position and velocity (north, east) of each contact as column vectors."""
     enc = [t.encounter for t in threats]
-    pn, pe, vn, ve = (
-        np.array(c)[:, None]
-        for c in zip(
-            *(
-                (
-                    e.distance_m * math.cos(e.bearing_rad),
-                    e.distance_m * math.sin(e.bearing_rad),
-                    e.speed_mps * math.cos(e.course_rad),
-                    e.speed_mps * math.sin(e.course_rad),
-                )
-                for e in enc
-            ),
-            strict=True,
-        )
-    )
-    wn = vn - speed_mps * np.cos(courses)  # contact relative to us
-    we = ve - speed_mps * np.sin(courses)
+    rows = [
+        [e.distance_m * math.cos(e.bearing_rad) for e in enc],
+        [e.distance_m * math.sin(e.bearing_rad) for e in enc],
+        [e.speed_mps * math.cos(e.course_rad) for e in enc],
+        [e.speed_mps * math.sin(e.course_rad) for e in enc],
+    ]
+    pn, pe, vn, ve = (np.array(r, dtype=float)[:, None] for r in rows)
+    return pn, pe, vn, ve
+
+
+def cpa_rows(
+    pn: np.ndarray,
+    pe: np.ndarray,
+    vn: np.ndarray,
+    ve: np.ndarray,
+    speed_mps: float,
+    cos_c: np.ndarray,
+    sin_c: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """CPA, TCPA and the contact's offset at CPA (north, east) for contacts as column vectors and own
+    courses given by their cosines and sines: the kernel the rollouts call hundreds of times a plan."""
+    wn = vn - speed_mps * cos_c  # contact relative to us
+    we = ve - speed_mps * sin_c
     w2 = np.maximum(wn * wn + we * we, 1e-12)
     tcpa = -(wn * pn + we * pe) / w2
     ahead = np.maximum(tcpa, 0.0)
     rn, re_ = pn + wn * ahead, pe + we * ahead  # contact minus own at CPA
-    cpa = np.hypot(rn, re_)
-    # We pass astern when, at CPA, we are behind the contact: (own - contact) . v_j < 0.
-    astern = rn * vn + re_ * ve > 0.0
-    return cpa, tcpa, astern
+    return np.hypot(rn, re_), tcpa, rn, re_
+
+
+def blocked(
+    pn: np.ndarray,
+    pe: np.ndarray,
+    vn: np.ndarray,
+    ve: np.ndarray,
+    d_b: np.ndarray,
+    speed_mps: float,
+    cos_c: np.ndarray,
+    sin_c: np.ndarray,
+    horizon_s: float,
+) -> np.ndarray:
+    """Which courses (columns) bring which contact (rows) inside its circle ``d_b`` (a column)
+    within the horizon: ``admissible``'s test without its bookkeeping, and the same bits."""
+    wn = vn - speed_mps * cos_c
+    we = ve - speed_mps * sin_c
+    w2 = np.maximum(wn * wn + we * we, 1e-12)
+    tcpa = -(wn * pn + we * pe) / w2
+    # Where TCPA > 0 (the only courses that can be blocked) it is cpa_rows' time to CPA itself.
+    rn, re_ = pn + wn * tcpa, pe + we * tcpa
+    q = rn * rn + re_ * re_
+    # Squares decide away from the circle; within a hair of it, hypot as cpa_rows has it.
+    d2 = d_b * d_b
+    inside = q < d2 * (1.0 - 1e-9)
+    maybe = q < d2 * (1.0 + 1e-9)
+    if np.count_nonzero(maybe) != np.count_nonzero(inside):
+        inside = np.hypot(rn, re_) < d_b
+    return inside & (tcpa > 0) & (tcpa < horizon_s)
 
 
 def admissible(

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 from typing import NamedTuple
 
 import numpy as np
 
-from autopilot.avoidance.forbidden import admissible, course_grid, course_index, follow_boundary, range_rate
+from autopilot.avoidance.forbidden import blocked, course_grid, course_index, follow_boundary
 from autopilot.avoidance.params import AvoidanceParams
 from autopilot.avoidance.types import Limits, OwnMotion, Threat
 from estimation.angles import wrap
@@ -61,6 +60,12 @@ def rollout(
         for t in threats
     ]
     cpa = {t.track_id: t.encounter.distance_m for t in threats}
+    vn_c = np.array([s[3] for s in start], dtype=float)[:, None]
+    ve_c = np.array([s[4] for s in start], dtype=float)[:, None]
+    d_b = np.array([t.d_b_m for t in threats], dtype=float)[:, None]
+    speeds = [t.encounter.speed_mps for t in threats]
+    headings = [t.encounter.course_rad for t in threats]
+    h_s = params.horizon_s
     straight = math.hypot(goal[0] - n, goal[1] - e) / cruise_mps
     held = held_rad
     speed = speed_mps
@@ -78,22 +83,40 @@ def rollout(
             rest = straight_rest(start, n, e, t, psi, goal, cruise_mps, dt_s, max_s, cpa)
             if rest is not None:
                 return Outcome(rest - straight, cpa, math.degrees(turned))
-        now = []
+        pn, pe, bearings = [], [], []
         for th, cn, ce, vn, ve in start:
             rn, re_ = cn + vn * t - n, ce + ve * t - e
             d = max(math.hypot(rn, re_), 1e-6)
             cpa[th.track_id] = min(cpa[th.track_id], d)
-            seen = replace(th.encounter, distance_m=d, bearing_rad=math.atan2(re_, rn))
-            now.append(replace(th, encounter=seen))
+            b = math.atan2(re_, rn)
+            pn.append(d * math.cos(b))
+            pe.append(d * math.sin(b))
+            bearings.append(b)
+        rows = (np.array(pn, dtype=float)[:, None], np.array(pe, dtype=float)[:, None], vn_c, ve_c, d_b)
         courses = course_grid(goal_course, step)
-        ok_cruise, _, _ = admissible(courses, cruise_mps, now, params.horizon_s)
-        if held is not None and ok_cruise[len(courses) // 2]:
+        cos_c, sin_c = np.cos(courses), np.sin(courses)
+        centre = len(courses) // 2
+        # The goal's course alone first: the whole grid is wanted only when that course is forbidden.
+        ahead = slice(centre, centre + 1)
+        centre_ok = not blocked(*rows, cruise_mps, cos_c[ahead], sin_c[ahead], h_s).any()
+        ok_cruise = None if centre_ok else ~blocked(*rows, cruise_mps, cos_c, sin_c, h_s).any(axis=0)
+        if held is not None and centre_ok:
             held, speed, hold = None, cruise_mps, False  # clear: straight to the goal at cruise
-        elif speed < cruise_mps and ok_cruise.any() and all(range_rate(th, psi, speed) > 0 for th in now):
+        elif (
+            speed < cruise_mps
+            and (centre_ok or ok_cruise.any())
+            and all(
+                spd * math.cos(b - crs) - speed * math.cos(b - psi) > 0
+                for b, spd, crs in zip(bearings, speeds, headings, strict=True)
+            )
+        ):
             speed = cruise_mps  # slowed for contacts that now draw away: on again, around them
         target = goal_course
-        if held is not None or not ok_cruise[len(courses) // 2]:
-            ok = ok_cruise if speed == cruise_mps else admissible(courses, speed, now, params.horizon_s)[0]
+        if held is not None or not centre_ok:
+            if speed == cruise_mps and ok_cruise is not None:
+                ok = ok_cruise
+            else:
+                ok = ~blocked(*rows, speed, cos_c, sin_c, h_s).any(axis=0)
             if held is None:
                 held = goal_course
             h = course_index(courses, held, step)
