@@ -43,6 +43,7 @@ from drivers.thrusters import ESC_COUNT, EscStatusSample, raw_command
 from drivers.tlog import JsonLinesWriter
 from estimation.contacts import ContactEstimate
 from estimation.navigation import Navigator
+from estimation.sweep import TrackerView
 from estimation.tracker import Tracker
 
 log = logging.getLogger(__name__)
@@ -121,7 +122,7 @@ class AutopilotApp(MavlinkIn):
             or self.battery.arming_block(self.config.battery_failsafe)
         )
         self.navigator = Navigator(self.config.navigation)
-        self.sonar_front = SonarFront(Tracker(self.config.tracker), self.sonar, self.contact_log)
+        self.sonar_front = SonarFront.build(self.config, self.sonar, self.contact_log)
         origin = Origin(self.config.origin.lat_deg, self.config.origin.lon_deg)
         ids = self.config.vehicle
         self.missions = MissionServer(
@@ -145,7 +146,7 @@ class AutopilotApp(MavlinkIn):
         self.streams = StreamScheduler({k: v for k, v in rates.items() if v > 0})
 
     @property
-    def tracker(self) -> Tracker:
+    def tracker(self) -> Tracker | TrackerView:  # a view of the worker's, with [sonar] sweep_worker
         return self.sonar_front.tracker
 
     @property

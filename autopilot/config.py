@@ -204,6 +204,12 @@ class SonarSection:
     # like the .tlog): what the ground station's AIS_VESSEL cannot carry, for post-dive analysis.
     contact_log: bool = True
     contact_log_max_mb: float = 64.0
+    # The tracker's sweep step in a process of its own (autopilot.sweep_worker), its result used from
+    # sweep_latency_s after the sweep's end; sweep_wait: waited for then if not ready (lockstep runs
+    # stay deterministic), else used when ready and counted late.
+    sweep_worker: bool = False
+    sweep_latency_s: float = 0.1
+    sweep_wait: bool = True
 
     @property
     def sweeps(self) -> SweepSchedule:
@@ -226,6 +232,8 @@ class SonarSection:
             raise ValueError("sonar sigmas and the alert distance must be positive")
         if self.contact_log_max_mb <= 0:
             raise ValueError("sonar.contact_log_max_mb must be positive")
+        if not 0 <= self.sweep_latency_s <= 5:
+            raise ValueError("sonar.sweep_latency_s must be 0-5 s")
         if (
             not 0 <= self.range_m <= 300
             or not 0 <= self.half_sector_deg <= 180

@@ -8,32 +8,46 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
+from typing import Protocol
 
 from autopilot.config import SonarSection
 from autopilot.sonar_schedule import FULL_CIRCLE_RAD
+from autopilot.sweep_worker import SweepWorker
 from autopilot.vehicle import VehicleCore
 from drivers.ping360 import DetectorParams, Echo, Ping360Client, Pose, cfar, cluster
 from drivers.tlog import JsonLinesWriter
 from estimation.contacts import ContactEstimate, estimate
 from estimation.navigation import OwnShip
+from estimation.params import TrackerParams
 from estimation.sweep import (
     MeasurementNoise,
     Sector,
+    TrackerView,
+    TrackView,
     contacts_at,
     detection,
     end_sweep,
     own_motion,
     unconfirmed,
+    view_of,
 )
+from estimation.track import Track
 from estimation.tracker import Tracker
 
 log = logging.getLogger(__name__)
 
 
+class SonarConfig(Protocol):
+    """The sections the sonar's shell is built from (the autopilot's and the companion's configs)."""
+
+    tracker: TrackerParams
+    sonar: SonarSection
+
+
 @dataclass
 class SonarFront:
-    tracker: Tracker
+    tracker: Tracker | TrackerView  # a view of the worker's tracker, with a worker
     client: Ping360Client | None = None
     contact_log: JsonLinesWriter | None = None
     contacts: list[ContactEstimate] = field(default_factory=list)  # confirmed at the last sweep's end
@@ -43,6 +57,19 @@ class SonarFront:
     _echoes: list[Echo] = field(default_factory=list)
     _announced: set[int] = field(default_factory=set)
     _swept: int = 0  # sweeps completed
+    # The tracker's sweep step in a process (None: in the cycle); ``tracker`` is then its view.
+    worker: SweepWorker | None = None
+
+    @classmethod
+    def build(
+        cls, config: SonarConfig, client: Ping360Client | None, log: JsonLinesWriter | None
+    ) -> SonarFront:
+        """The shell as configured: the tracker's sweep step in the cycle or in a process of its own."""
+        c, tracker = config.sonar, Tracker(config.tracker)
+        if not c.sweep_worker:
+            return cls(tracker, client, log)
+        worker = SweepWorker(config.tracker, c.sweep_latency_s, c.sweep_wait)
+        return cls(view_of(tracker), client, log, worker=worker)
 
     @property
     def swept(self) -> int:
@@ -54,6 +81,12 @@ class SonarFront:
         if self.client is None:
             return
         self._poll(own, core, c, reject)
+        if self.worker is not None:
+            for r in self.worker.collect(own.stamp_s):
+                self.tracker = r.tracker
+                confirmed = [t for t in r.tracker.tracks if t.track_id in r.confirmed]
+                job = r.job
+                self._report(job.own, core, confirmed, job.centre_rad, len(job.detections), reject)
         # Between sweeps the contacts move on: predict each confirmed track to this cycle.
         core.contacts = contacts_at(self.tracker, own)
 
@@ -105,14 +138,31 @@ class SonarFront:
             for d in found
         ]
         sector = Sector(centre, FULL_CIRCLE_RAD if self.client.swept_circle else half_sector, profile.range_m)
-        confirmed = end_sweep(self.tracker, own, dets, sector, core.params.avoidance.safe_distance_m)
-        self.sweeps.append((own.stamp_s, len(dets), tuple(t.track_id for t in confirmed)))
         log.debug(
-            "sweep t=%.1f dets=%s tracks=%s",
+            "sweep t=%.1f dets=%s",
             own.stamp_s,
             [(round(d.range_m, 1), round(math.degrees(d.bearing_rad), 1), round(d.stamp_s, 1)) for d in dets],
-            [(t.track_id, t.confirmed, t.misses) for t in self.tracker.tracks],
         )
+        d_b = core.params.avoidance.safe_distance_m
+        if self.worker is not None:
+            self.worker.submit(own, dets, sector, d_b, centre)
+            return
+        confirmed = end_sweep(self.tracker, own, dets, sector, d_b)
+        self._report(own, core, confirmed, centre, len(dets), reject)
+
+    def _report(
+        self,
+        own: OwnShip,
+        core: VehicleCore,
+        confirmed: list[Track] | list[TrackView],
+        centre: float,
+        detections: int,
+        reject: Callable[[str], None],
+    ) -> None:
+        """A sweep's tracks, once the tracker has them: the contacts, their log and announcements."""
+        self.sweeps.append((own.stamp_s, detections, tuple(t.track_id for t in confirmed)))
+        tracks = [(t.track_id, t.confirmed, t.misses) for t in self.tracker.tracks]
+        log.debug("tracks t=%.1f %s", own.stamp_s, tracks)
         self.contacts = [estimate(t, own_motion(own)) for t in confirmed]
         if self.contact_log is not None:
             ok = self.contact_log.write(
@@ -120,7 +170,7 @@ class SonarFront:
                     "t_s": own.stamp_s,
                     "own": {"north_m": own.north_m, "east_m": own.east_m, "heading_rad": own.heading_rad},
                     "sector_centre_rad": centre,
-                    "detections": len(dets),
+                    "detections": detections,
                     "contacts": [asdict(e) for e in self.contacts],
                 }
             )
@@ -137,12 +187,18 @@ class SonarFront:
     def drop_contacts(self, core: VehicleCore) -> int:
         """Forget every track (the sonar-loss failsafe's, after its coast): how many there were."""
         n = len(self.tracker.tracks)
-        self.tracker.deleted += n
-        self.tracker.tracks.clear()
+        if self.worker is not None:
+            self.worker.forget()
+            self.tracker = replace(self.tracker, tracks=[], deleted=self.tracker.deleted + n)
+        else:
+            self.tracker.deleted += n
+            self.tracker.tracks.clear()
         self.contacts = core.contacts = []
         return n
 
     def close(self) -> None:
+        if self.worker is not None:
+            self.worker.close()
         if self.client is not None:
             self.client.close()
         if self.contact_log is not None:

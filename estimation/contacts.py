@@ -4,12 +4,27 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
 from estimation.angles import wrap
 from estimation.models import transition
-from estimation.track import Track
+
+
+class TrackState(Protocol):
+    """What an estimate is made from: a tracker's track, or the loop's view of one."""
+
+    track_id: int
+    stamp_s: float
+
+    @property
+    def x(self) -> np.ndarray: ...
+
+    @property
+    def cov(self) -> np.ndarray: ...
+
+    def quality(self) -> float: ...
 
 
 @dataclass(frozen=True)
@@ -126,7 +141,7 @@ def kinematics_jacobian_numeric(x: np.ndarray, own: np.ndarray, eps: float = 1e-
 
 
 def estimate(
-    track: Track, own: np.ndarray, t_s: float | None = None, accel_noise: float = 0.0
+    track: TrackState, own: np.ndarray, t_s: float | None = None, accel_noise: float = 0.0
 ) -> ContactEstimate:
     """The contact seen from ``own`` (n, e, vn, ve); predicted to ``t_s`` when given (between sweeps)."""
     x, P = track.x, track.cov

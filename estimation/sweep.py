@@ -17,6 +17,7 @@ from estimation.contacts import ContactEstimate, estimate
 from estimation.coverage import SectorCoverage
 from estimation.models import Detection
 from estimation.navigation import OwnShip
+from estimation.params import TrackerParams
 from estimation.track import Track
 from estimation.tracker import Tracker
 
@@ -103,7 +104,7 @@ def end_sweep(
     return tracker.step(own.stamp_s, detections, sector.coverage(own), own_motion(own), safe_distance_m)
 
 
-def unconfirmed(tracker: Tracker, own: OwnShip) -> list[tuple[float, float]]:
+def unconfirmed(tracker: Tracker | TrackerView, own: OwnShip) -> list[tuple[float, float]]:
     """The (bearing, distance) of each tentative track no sweep has missed since its last detection."""
     out = []
     for t in tracker.tracks:
@@ -113,7 +114,44 @@ def unconfirmed(tracker: Tracker, own: OwnShip) -> list[tuple[float, float]]:
     return out
 
 
-def contacts_at(tracker: Tracker, own: OwnShip) -> list[ContactEstimate]:
+def contacts_at(tracker: Tracker | TrackerView, own: OwnShip) -> list[ContactEstimate]:
     """Every confirmed track, predicted to ``own``'s time and seen from it."""
     me, q = own_motion(own), tracker.params.accel_noise_mps2
     return [estimate(t, me, own.stamp_s, q) for t in tracker.tracks if t.confirmed]
+
+
+@dataclass(frozen=True)
+class TrackView:
+    """What the control loop reads of a track between sweeps, without its filter: small to send
+    from a tracker in another process."""
+
+    track_id: int
+    x: np.ndarray
+    cov: np.ndarray
+    stamp_s: float
+    confirmed: bool
+    misses: int
+    recent_quality: float
+
+    def quality(self) -> float:
+        return self.recent_quality
+
+
+@dataclass(frozen=True)
+class TrackerView:
+    """A tracker's state as the loop reads it (``contacts_at``, ``unconfirmed``)."""
+
+    params: TrackerParams
+    tracks: list[TrackView]
+    deleted: int = 0
+
+
+def view_of(tracker: Tracker) -> TrackerView:
+    return TrackerView(
+        tracker.params,
+        [
+            TrackView(t.track_id, t.x.copy(), t.cov.copy(), t.stamp_s, t.confirmed, t.misses, t.quality())
+            for t in tracker.tracks
+        ],
+        tracker.deleted,
+    )

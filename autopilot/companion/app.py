@@ -33,7 +33,6 @@ from drivers.ping360 import Ping360Client
 from drivers.sd_notify import ServiceNotifier
 from drivers.tlog import JsonLinesWriter
 from estimation.navigation import OwnShip
-from estimation.tracker import Tracker
 
 log = logging.getLogger(__name__)
 
@@ -75,7 +74,7 @@ class CompanionApp:
         takeover = Takeover(setpoint_period_s=1.0 / c.setpoint_rate_hz)
         self.core = CompanionCore(self.config.core_params(), view, takeover, c.component_id)
         self.download = MissionDownload(c.fc_system_id, c.fc_component_id)
-        self.sonar_front = SonarFront(Tracker(self.config.tracker), self.sonar, self.contact_log)
+        self.sonar_front = SonarFront.build(self.config, self.sonar, self.contact_log)
         self.sonar_fs = CompanionSonarFailsafe(view=view, takeover=takeover)
         if self.config.avoidance.background_planning:
             self._planner = PlanWorker()

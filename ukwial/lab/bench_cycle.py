@@ -3,7 +3,8 @@
 The autopilot's loop runs at the AHRS rate (50 Hz). Every cycle it predicts each confirmed track to
 the cycle's time and converts it to D, N, V, psi and their sigmas (``estimate``), chooses where the
 sonar's sector looks (``watch_centre``), then runs the avoidance planner; at the end of each sonar
-sweep (8.1 s) it also runs the tracker on the sweep's detections, with the sweep's coverage.
+sweep (8.1 s) it also runs the tracker on the sweep's detections, with the sweep's coverage: in the
+cycle, or (the ``with_worker`` rows, paced at 50 Hz on the wall clock) handed to the sweep worker.
 Contacts are placed around the own vehicle's track with random courses, so that some threaten and
 avoidance plans, re-plans and follows boundaries as in service. Reported per contact count: p50 and
 p99 of the per-cycle time (estimates plus avoidance), of the tracker's per-sweep time, and of the
@@ -29,6 +30,7 @@ from autopilot.avoidance.params import AvoidanceParams
 from autopilot.avoidance.threats import threats_from
 from autopilot.avoidance.types import OwnMotion, Phase, Threat
 from autopilot.sonar_steering import watch_centre
+from autopilot.sweep_worker import SweepWorker
 from drivers import strict_json
 from estimation.navigation import OwnShip
 from estimation.params import TrackerParams
@@ -50,18 +52,27 @@ def _contacts(n: int, rng: np.random.Generator) -> np.ndarray:
     return np.stack([r * np.cos(b), r * np.sin(b), v * np.cos(c), v * np.sin(c)], 1)
 
 
-def measure(n: int, seconds: float, seed: int) -> dict[str, Any]:
+def measure(n: int, seconds: float, seed: int, worker: bool = False, paced: bool = True) -> dict[str, Any]:
+    """Cycle times at ``n`` contacts, the loop paced at 50 Hz on the wall clock as on a vehicle (a
+    cycle just woken runs slower than one of a back-to-back loop, so both kinds of row are paced).
+    With ``worker`` the sweep's tracker step goes to a ``SweepWorker`` process, its result used 0.1 s
+    after the sweep's end and not waited for."""
     rng = np.random.default_rng(seed)
     x = _contacts(n, rng)
     params = TrackerParams()
     tracker = Tracker(params)
+    sweeper = SweepWorker(params, latency_s=0.1, wait=False) if worker else None
+    view: Any = tracker
     avoid = Avoidance(AvoidanceParams())
     own = np.array([0.0, 0.0, 1.0, 0.0])
     cycle_ms, sweep_ms, with_sweep_ms = [], [], []
     dt = 1.0 / RATE_HZ
     next_sweep = SWEEP_S
+    wall0 = time.perf_counter()
     for k in range(int(seconds * RATE_HZ)):
         t = k * dt
+        if paced:
+            time.sleep(max(0.0, wall0 + t - time.perf_counter()))
         pos = x[:, :2] + x[:, 2:] * t
         me = own + np.array([own[2] * t, own[3] * t, 0.0, 0.0])
         ship = OwnShip(t, me[0], me[1], me[2], me[3], 0.0, 0.0, 1.0, 0.0, 0.1, True)
@@ -74,17 +85,28 @@ def measure(n: int, seconds: float, seed: int) -> dict[str, Any]:
                 dets.append(seen_ahead(p, me, t, CROWD_NOISE, rng))
             s0 = time.perf_counter()
             # As the autopilot runs it: with the sweep's coverage (the gate's P_in and the misses).
-            end_sweep(tracker, ship, dets, SECTOR, 25.0)
+            if sweeper is None:
+                end_sweep(tracker, ship, dets, SECTOR, 25.0)
+            else:
+                sweeper.submit(ship, dets, SECTOR, 25.0, 0.0)
             sweep_ms.append((time.perf_counter() - s0) * 1e3)
-        est = contacts_at(tracker, ship)
+        if sweeper is not None:
+            for r in sweeper.collect(t):
+                view = r.tracker
+        est = contacts_at(view, ship)
         threats = threats_from(est, avoid.params)  # as the vehicle inflates them, cap included
         watch_centre(0.0, est, math.radians(60.0), 120.0)  # the sonar's steering, every cycle in the app
         avoid.step(t, OwnMotion(me[0], me[1], 0.0, 1.0, 0.0), 0.0, 1.0, (me[0] + 300.0, 0.0), me[1], threats)
         ms = (time.perf_counter() - c0) * 1e3
         (with_sweep_ms if swept else cycle_ms).append(ms)
+    late = 0
+    if sweeper is not None:
+        late = sweeper.late
+        sweeper.close()
     # Cycles before the first confirmation carry no contacts: measure from the fifth sweep on.
     start = int(5 * SWEEP_S * RATE_HZ) - len(with_sweep_ms[:5])
     steady = cycle_ms[start:]
+    every = steady + with_sweep_ms[5:]
 
     def pct(v: list[float]) -> dict[str, float]:
         return (
@@ -99,11 +121,15 @@ def measure(n: int, seconds: float, seed: int) -> dict[str, Any]:
 
     return {
         "contacts": n,
-        "confirmed_at_end": sum(tr.confirmed for tr in tracker.tracks),
+        "worker": worker,
+        "confirmed_at_end": sum(tr.confirmed for tr in view.tracks),
         "cycle_ms": pct(steady),
         "sweep_tracker_ms": pct(sweep_ms[5:]),
         "cycle_with_sweep_ms": pct(with_sweep_ms[5:]),
-        "cycles": len(steady),
+        "every_cycle_ms": pct(every),
+        "over_5ms": sum(v > 5.0 for v in every),
+        "cycles": len(every),
+        "sweeps_late": late,
     }
 
 
@@ -137,22 +163,28 @@ def measure_plans(cases: int, seed: int) -> dict[str, Any]:
     }
 
 
-def run_cycle_bench(out: Path, seconds: float = 120.0, seed: int = 3) -> dict[str, Any]:
+def run_cycle_bench(out: Path, seconds: float = 60.0, seed: int = 3) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     result = {
         "rate_hz": RATE_HZ,
         "sweep_s": SWEEP_S,
         "by_contacts": {str(n): measure(n, seconds, seed) for n in (1, 10, 30)},
+        "with_worker": {str(n): measure(n, seconds, seed, worker=True) for n in (1, 10, 30)},
         "plan_cycle_ms": measure_plans(100, seed),
     }
     (out / "cycle.json").write_text(strict_json.dumps(result, indent=2) + "\n")
-    print(f"{'contacts':>8} {'cycle p50':>10} {'p99':>8} {'sweep p50':>10} {'p99':>8} {'with sweep p99':>15}")
-    for n, r in result["by_contacts"].items():
-        print(
-            f"{n:>8} {r['cycle_ms']['p50']:>10.3f} {r['cycle_ms']['p99']:>8.3f} "
-            f"{r['sweep_tracker_ms']['p50']:>10.3f} {r['sweep_tracker_ms']['p99']:>8.3f} "
-            f"{r['cycle_with_sweep_ms']['p99']:>15.3f}"
-        )
+    print(
+        f"{'contacts':>8} {'sweep':>7} {'cycle p50':>10} {'p99':>8} {'sweep p50':>10} {'p99':>8} "
+        f"{'with sweep p99':>15} {'all p99':>8} {'> 5 ms':>7}"
+    )
+    for how in ("by_contacts", "with_worker"):
+        for n, r in result[how].items():
+            print(
+                f"{n:>8} {'worker' if r['worker'] else 'inline':>7} {r['cycle_ms']['p50']:>10.3f} "
+                f"{r['cycle_ms']['p99']:>8.3f} {r['sweep_tracker_ms']['p50']:>10.3f} "
+                f"{r['sweep_tracker_ms']['p99']:>8.3f} {r['cycle_with_sweep_ms']['p99']:>15.3f} "
+                f"{r['every_cycle_ms']['p99']:>8.3f} {r['over_5ms']:>4}/{r['cycles']}"
+            )
     pl = result["plan_cycle_ms"]
     print(
         f"planning cycle ({pl['planned']} plans of {pl['cases']}): "
