@@ -139,7 +139,7 @@ class AutopilotApp(MavlinkIn):
             self.missions.items = stored_items
         self.core.set_track(self.missions.track())
         if self.config.avoidance.background_planning:
-            self._planner = PlanWorker()
+            self._planner = PlanWorker(self.config.avoidance.plan_in_process)
             self.core.avoidance.plan_in_background()
         rates = dict(DEFAULT_RATES_HZ)
         rates.update(self.config.mavlink.rates_hz)

@@ -1,17 +1,36 @@
-"""The shell that solves avoidance's plans on a thread of its own, so the control loop never waits
-for one: the core leaves each plan in ``Avoidance.waiting()`` and holds the track course meanwhile."""
+"""The shell that solves avoidance's plans off the control loop, so the loop never waits for one: the
+core leaves each plan in ``Avoidance.waiting()`` and holds the track course meanwhile.
+
+On a thread (the default) or, with ``process``, in a worker process: a plan is Python for 30-130 ms
+and on a thread it holds the GIL the loop needs. A request holds no reference to the loop's state
+(``PlanRequest``), so it pickles; the process is started and its imports made before the first plan.
+"""
 
 from __future__ import annotations
 
-from concurrent.futures import Future, ThreadPoolExecutor
+import multiprocessing as mp
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
 
 from autopilot.avoidance.manoeuvre import Avoidance
 from autopilot.avoidance.method import Pending
 
 
+def _solve(job: Pending) -> object:
+    return job.solve()
+
+
+def _warm() -> None:
+    import autopilot.avoidance.constrained.replan  # noqa: F401  (the imports a first plan makes)
+
+
 class PlanWorker:
-    def __init__(self) -> None:
-        self._pool = ThreadPoolExecutor(1, thread_name_prefix="avoidance-plan")
+    def __init__(self, process: bool = False) -> None:
+        self._pool: Executor
+        if process:
+            self._pool = ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"))
+            self._pool.submit(_warm).result(60.0)
+        else:
+            self._pool = ThreadPoolExecutor(1, thread_name_prefix="avoidance-plan")
         self._running: dict[Pending, Future[object]] = {}
 
     def pump(self, avoidance: Avoidance) -> None:
@@ -27,7 +46,7 @@ class PlanWorker:
                 job.deliver(fut.result())
         for job in waiting:
             if not job.done and job not in self._running:
-                self._running[job] = self._pool.submit(job.solve)
+                self._running[job] = self._pool.submit(_solve, job)
 
     def close(self) -> None:
         self._pool.shutdown(wait=False, cancel_futures=True)

@@ -117,11 +117,12 @@ def _pump_until_solved(worker: PlanWorker, av: Avoidance) -> None:
         time.sleep(0.005)
 
 
-def test_the_plan_worker_solves_the_plan_on_its_thread_and_delivers_it():
+@pytest.mark.parametrize("process", [False, True])
+def test_the_plan_worker_solves_the_plan_off_the_loop_and_delivers_it(process):
     own = OwnMotion(0.0, 0.0, 0.0, 1.0, 0.0)
     threats = [Threat(P1, 25.0, 1)]
     inline = Avoidance(AvoidanceParams(sigma_k=0.0)).step(0.0, own, 0.0, 1.0, (400.0, 0.0), 0.0, threats)
-    worker = PlanWorker()
+    worker = PlanWorker(process)
     try:
         av = Avoidance(AvoidanceParams(sigma_k=0.0), background=True)
         assert av.step(0.0, own, 0.0, 1.0, (400.0, 0.0), 0.0, threats).phase == Phase.TRACK
@@ -148,7 +149,7 @@ def test_a_reset_drops_a_replan_in_flight_and_the_worker_never_delivers_it():
     is for the situation before, and must not start a manoeuvre in the new one."""
     own = OwnMotion(0.0, 0.0, 0.0, 1.0, 0.0)
     threats = [Threat(P1, 25.0, 1)]
-    worker = PlanWorker()
+    worker = PlanWorker(process=True)  # a process: the replan and its drop cross the pipe
     try:
         av = Avoidance(AvoidanceParams(sigma_k=0.0, replan_s=0.02), background=True)
         av.step(0.0, own, 0.0, 1.0, (400.0, 0.0), 0.0, threats)

@@ -31,6 +31,7 @@ class AvoidanceParams:
     # In the autopilot process a plan runs on the app's worker thread while the control loop holds
     # the track course; deterministic runners (campaign, benches, the in-process demo) plan inline.
     background_planning: bool = True
+    plan_in_process: bool = False  # background plans in a worker process, off the loop's GIL
     # During a manoeuvre the plan is made again this often from where the vehicle is, and taken when
     # it is safer than going on (0: never). About a sonar sweep: what the estimates change at.
     replan_s: float = 8.0

@@ -77,7 +77,7 @@ class CompanionApp:
         self.sonar_front = SonarFront.build(self.config, self.sonar, self.contact_log)
         self.sonar_fs = CompanionSonarFailsafe(view=view, takeover=takeover)
         if self.config.avoidance.background_planning:
-            self._planner = PlanWorker()
+            self._planner = PlanWorker(self.config.avoidance.plan_in_process)
             self.shadow.avoidance.plan_in_background()
 
     @property

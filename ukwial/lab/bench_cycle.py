@@ -29,6 +29,7 @@ from autopilot.avoidance.manoeuvre import Avoidance
 from autopilot.avoidance.params import AvoidanceParams
 from autopilot.avoidance.threats import threats_from
 from autopilot.avoidance.types import OwnMotion, Phase, Threat
+from autopilot.plan_worker import PlanWorker
 from autopilot.sonar_steering import watch_centre
 from autopilot.sweep_worker import SweepWorker
 from drivers import strict_json
@@ -52,18 +53,22 @@ def _contacts(n: int, rng: np.random.Generator) -> np.ndarray:
     return np.stack([r * np.cos(b), r * np.sin(b), v * np.cos(c), v * np.sin(c)], 1)
 
 
-def measure(n: int, seconds: float, seed: int, worker: bool = False, paced: bool = True) -> dict[str, Any]:
+def measure(
+    n: int, seconds: float, seed: int, worker: bool = False, paced: bool = True, planner: str = "inline"
+) -> dict[str, Any]:
     """Cycle times at ``n`` contacts, the loop paced at 50 Hz on the wall clock as on a vehicle (a
     cycle just woken runs slower than one of a back-to-back loop, so both kinds of row are paced).
     With ``worker`` the sweep's tracker step goes to a ``SweepWorker`` process, its result used 0.1 s
-    after the sweep's end and not waited for."""
+    after the sweep's end and not waited for. ``planner``: plans solved in the cycle (``inline``, as
+    the campaign does) or by a ``PlanWorker`` on a ``thread`` or in a ``process``, as the app does."""
     rng = np.random.default_rng(seed)
     x = _contacts(n, rng)
     params = TrackerParams()
     tracker = Tracker(params)
     sweeper = SweepWorker(params, latency_s=0.1, wait=False) if worker else None
     view: Any = tracker
-    avoid = Avoidance(AvoidanceParams())
+    avoid = Avoidance(AvoidanceParams(), background=planner != "inline")
+    plans = None if planner == "inline" else PlanWorker(process=planner == "process")
     own = np.array([0.0, 0.0, 1.0, 0.0])
     cycle_ms, sweep_ms, with_sweep_ms = [], [], []
     dt = 1.0 / RATE_HZ
@@ -96,9 +101,15 @@ def measure(n: int, seconds: float, seed: int, worker: bool = False, paced: bool
         est = contacts_at(view, ship)
         threats = threats_from(est, avoid.params)  # as the vehicle inflates them, cap included
         watch_centre(0.0, est, math.radians(60.0), 120.0)  # the sonar's steering, every cycle in the app
+        if plans is not None:
+            plans.pump(avoid)
         avoid.step(t, OwnMotion(me[0], me[1], 0.0, 1.0, 0.0), 0.0, 1.0, (me[0] + 300.0, 0.0), me[1], threats)
+        if plans is not None:
+            plans.pump(avoid)
         ms = (time.perf_counter() - c0) * 1e3
         (with_sweep_ms if swept else cycle_ms).append(ms)
+    if plans is not None:
+        plans.close()
     late = 0
     if sweeper is not None:
         late = sweeper.late
@@ -122,6 +133,7 @@ def measure(n: int, seconds: float, seed: int, worker: bool = False, paced: bool
     return {
         "contacts": n,
         "worker": worker,
+        "planner": planner,
         "confirmed_at_end": sum(tr.confirmed for tr in view.tracks),
         "cycle_ms": pct(steady),
         "sweep_tracker_ms": pct(sweep_ms[5:]),
@@ -170,17 +182,22 @@ def run_cycle_bench(out: Path, seconds: float = 60.0, seed: int = 3) -> dict[str
         "sweep_s": SWEEP_S,
         "by_contacts": {str(n): measure(n, seconds, seed) for n in (1, 10, 30)},
         "with_worker": {str(n): measure(n, seconds, seed, worker=True) for n in (1, 10, 30)},
+        # As the app flies: sweeps to the worker and plans in the background, on a thread or a process.
+        "planner_thread": {"30": measure(30, seconds, seed, worker=True, planner="thread")},
+        "planner_process": {"30": measure(30, seconds, seed, worker=True, planner="process")},
         "plan_cycle_ms": measure_plans(100, seed),
     }
     (out / "cycle.json").write_text(strict_json.dumps(result, indent=2) + "\n")
     print(
-        f"{'contacts':>8} {'sweep':>7} {'cycle p50':>10} {'p99':>8} {'sweep p50':>10} {'p99':>8} "
+        f"{'contacts':>8} {'sweep':>7} {'plans':>8} {'cycle p50':>10} {'p99':>8} "
+        f"{'sweep p50':>10} {'p99':>8} "
         f"{'with sweep p99':>15} {'all p99':>8} {'> 5 ms':>7}"
     )
-    for how in ("by_contacts", "with_worker"):
+    for how in ("by_contacts", "with_worker", "planner_thread", "planner_process"):
         for n, r in result[how].items():
             print(
-                f"{n:>8} {'worker' if r['worker'] else 'inline':>7} {r['cycle_ms']['p50']:>10.3f} "
+                f"{n:>8} {'worker' if r['worker'] else 'inline':>7} {r['planner']:>8} "
+                f"{r['cycle_ms']['p50']:>10.3f} "
                 f"{r['cycle_ms']['p99']:>8.3f} {r['sweep_tracker_ms']['p50']:>10.3f} "
                 f"{r['sweep_tracker_ms']['p99']:>8.3f} {r['cycle_with_sweep_ms']['p99']:>15.3f} "
                 f"{r['every_cycle_ms']['p99']:>8.3f} {r['over_5ms']:>4}/{r['cycles']}"
