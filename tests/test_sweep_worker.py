@@ -79,7 +79,7 @@ def test_a_result_is_taken_latency_after_the_sweep_and_never_before(worker_of):
     worker = worker_of(latency_s=0.3)
     own, dets = sweeps(1)[0]
     worker.submit(own, dets, SECTOR, 25.0, 0.0)
-    time.sleep(0.5)  # done by now: still not taken before its time
+    assert worker._conn.poll(30.0)  # the reply has come: still not taken before its time
     assert worker.collect(own.stamp_s) == [] and worker.collect(own.stamp_s + 0.29) == []
     (r,) = worker.collect(own.stamp_s + 0.3)
     assert r.job.own == own and len(r.tracker.tracks) == 3 and worker.late == 0
