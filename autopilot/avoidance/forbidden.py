@@ -51,13 +51,26 @@ def cpa_rows(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """CPA, TCPA and the contact's offset at CPA (north, east) for contacts as column vectors and own
     courses given by their cosines and sines: the kernel the rollouts call hundreds of times a plan."""
-    wn = vn - speed_mps * cos_c  # contact relative to us
-    we = ve - speed_mps * sin_c
-    w2 = np.maximum(wn * wn + we * we, 1e-12)
-    tcpa = -(wn * pn + we * pe) / w2
+    wn, we, tcpa = _approach(pn, pe, vn, ve, speed_mps, cos_c, sin_c)
     ahead = np.maximum(tcpa, 0.0)
     rn, re_ = pn + wn * ahead, pe + we * ahead  # contact minus own at CPA
     return np.hypot(rn, re_), tcpa, rn, re_
+
+
+def _approach(
+    pn: np.ndarray,
+    pe: np.ndarray,
+    vn: np.ndarray,
+    ve: np.ndarray,
+    speed_mps: float,
+    cos_c: np.ndarray,
+    sin_c: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The contact's velocity relative to us (north, east) and its time to CPA, per contact and course."""
+    wn = vn - speed_mps * cos_c
+    we = ve - speed_mps * sin_c
+    w2 = np.maximum(wn * wn + we * we, 1e-12)
+    return wn, we, -(wn * pn + we * pe) / w2
 
 
 def blocked(
@@ -73,10 +86,7 @@ def blocked(
 ) -> np.ndarray:
     """Which courses (columns) bring which contact (rows) inside its circle ``d_b`` (a column)
     within the horizon: ``admissible``'s test without its bookkeeping, and the same bits."""
-    wn = vn - speed_mps * cos_c
-    we = ve - speed_mps * sin_c
-    w2 = np.maximum(wn * wn + we * we, 1e-12)
-    tcpa = -(wn * pn + we * pe) / w2
+    wn, we, tcpa = _approach(pn, pe, vn, ve, speed_mps, cos_c, sin_c)
     # Where TCPA > 0 (the only courses that can be blocked) it is cpa_rows' time to CPA itself.
     rn, re_ = pn + wn * tcpa, pe + we * tcpa
     q = rn * rn + re_ * re_
@@ -172,6 +182,11 @@ def first_admissible(ok: np.ndarray, centre: int, side: int) -> int | None:
 def range_rate(t: Threat, heading_rad: float, speed_mps: float) -> float:
     """dD/dt of eq. (2) with the own vehicle on this heading at this speed (> 0: the range opens)."""
     e = t.encounter
-    return e.speed_mps * math.cos(e.bearing_rad - e.course_rad) - speed_mps * math.cos(
-        e.bearing_rad - heading_rad
-    )
+    return opening(e.bearing_rad, e.speed_mps, e.course_rad, heading_rad, speed_mps)
+
+
+def opening(
+    bearing_rad: float, speed_mps: float, course_rad: float, heading_rad: float, own_mps: float
+) -> float:
+    """``range_rate`` from its numbers: a contact at this bearing on this course and speed."""
+    return speed_mps * math.cos(bearing_rad - course_rad) - own_mps * math.cos(bearing_rad - heading_rad)

@@ -7,7 +7,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from autopilot.avoidance.forbidden import blocked, course_grid, course_index, follow_boundary
+from autopilot.avoidance.forbidden import blocked, course_grid, course_index, follow_boundary, opening
 from autopilot.avoidance.params import AvoidanceParams
 from autopilot.avoidance.types import Limits, OwnMotion, Threat
 from estimation.angles import wrap
@@ -106,7 +106,7 @@ def rollout(
             speed < cruise_mps
             and (centre_ok or ok_cruise.any())
             and all(
-                spd * math.cos(b - crs) - speed * math.cos(b - psi) > 0
+                opening(b, spd, crs, psi, speed) > 0
                 for b, spd, crs in zip(bearings, speeds, headings, strict=True)
             )
         ):
