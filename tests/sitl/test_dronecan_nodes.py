@@ -155,7 +155,8 @@ def test_arming_refused_when_an_esc_index_does_not_match(stack_factory, tmp_path
     stack.wait_sim_time(3.0, 60)
     ack = gcs.arm()
     assert ack.result == mavlink.MAV_RESULT_DENIED
-    said = [m.text for m in gcs.seen if m.get_type() == "STATUSTEXT"]
-    assert "Arm: ESC 2 missing (+1)" in said, said
+    # The reason may reach the ground station after the ack: looked for from the start of the link.
+    said = gcs.wait_for("STATUSTEXT", 10, lambda m: m.text == "Arm: ESC 2 missing (+1)", since=0)
+    assert said.text == "Arm: ESC 2 missing (+1)"
     hb = gcs.wait_for("HEARTBEAT", 5)
     assert not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
